@@ -1,0 +1,143 @@
+"""The ``invstat`` command line.
+
+Each sub-command lives in ``invstat/commands/<name>.py`` with ``HELP`` (one line),
+``configure(parser)`` and ``run(args) -> int``; heavy imports happen inside ``run``. Errors of the
+library become one paragraph on stderr and a documented exit code (no traceback, nothing on
+stdout):
+
+====  ==========================================================================
+code  meaning
+====  ==========================================================================
+0     success (status ``optimal``)
+1     unexpected internal error (a bug: please report it)
+2     bad input: model file, plan, option, unknown criterion or command-line usage
+3     mechanism: the supports and muscles cannot hold the load
+4     infeasible: the criterion's constraints cannot all be met
+5     solver failure or iteration limit
+6     answer printed but flagged ``optimal_inaccurate`` (residual above tolerance)
+====  ==========================================================================
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+import tomllib
+import warnings
+from collections.abc import Sequence
+
+from .errors import InvstatError, InvstatWarning, OptionError, PlanError
+
+__all__ = ["EXIT_CODES", "main", "parse_assignments"]
+
+#: sub-command name -> module under invstat.commands
+COMMANDS = {
+    "solve": "solve",
+    "model": "model",
+    "criteria": "criteria",
+    "calibrate": "calibrate",
+}
+
+#: Result status -> exit code.
+EXIT_CODES = {"optimal": 0, "optimal_inaccurate": 6, "infeasible": 4, "iteration_limit": 5,
+              "solver_error": 5}
+
+
+def parse_value(text: str):
+    """A command-line value as a TOML literal (``true``, ``3``, ``2.5``, ``"a"``, ``[1, 2]``,
+    ``{condyle_right = 0.3}``); anything else is kept as a string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def parse_assignments(items: Sequence[str] | None, what: str, *,
+                      numeric: bool = False) -> dict:
+    """``["a=1", "b=true"]`` -> ``{"a": 1, "b": True}``.
+
+    Raises
+    ------
+    PlanError or OptionError
+        For an item without ``=`` or (``numeric``) a value that is not a number.
+    """
+    err = PlanError if what == "plan" else OptionError
+    out = {}
+    for item in items or ():
+        key, sep, value = item.partition("=")
+        key = key.strip()
+        if not sep or not key:
+            raise err(f"--{what} takes KEY=VALUE, got {item!r}")
+        v = parse_value(value.strip())
+        if numeric and (isinstance(v, bool) or not isinstance(v, (int, float))):
+            raise err(f"--{what} {key}: expected a number, got {value!r}")
+        out[key] = float(v) if numeric else v
+    return out
+
+
+def add_plan_argument(parser: argparse.ArgumentParser) -> None:
+    """The shared ``--plan KEY=VALUE`` option (repeatable)."""
+    parser.add_argument("--plan", action="append", metavar="KEY=VALUE", default=[],
+                        help="osteotomy plan entry, repeatable: dtr (mm), drot, yaw_right, "
+                             "pitch_right, roll_right, yaw_left, pitch_left, roll_left (deg)")
+
+
+def add_option_argument(parser: argparse.ArgumentParser) -> None:
+    """The shared ``--option KEY=VALUE`` criterion option (repeatable, TOML literal values)."""
+    parser.add_argument("--option", "-o", action="append", metavar="KEY=VALUE", default=[],
+                        help="criterion option, repeatable; VALUE is a TOML literal, e.g. "
+                             "finite=true, p=3, friction={condyle_right=0.3}")
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one paragraph, exit 2
+        self.print_usage(sys.stderr)
+        sys.stderr.write(f"invstat: error: {message}\n")
+        raise SystemExit(2)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from . import __version__
+
+    parser = _Parser(prog="invstat", description="Optimisation-based inverse statics of the "
+                     "human masticatory system.")
+    parser.add_argument("--version", action="version", version=f"invstat {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    sub.required = True
+    for name, module in COMMANDS.items():
+        mod = importlib.import_module(f"invstat.commands.{module}")
+        p = sub.add_parser(name, help=mod.HELP, description=mod.HELP)
+        mod.configure(p)
+        p.set_defaults(_run=mod.run)
+    return parser
+
+
+def _showwarning(message, category, filename, lineno, file=None, line=None):
+    if issubclass(category, InvstatWarning):
+        sys.stderr.write(f"invstat: warning: {message}\n")
+    else:  # pragma: no cover - foreign warnings stay quiet unless asked for
+        pass
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``invstat`` command; returns the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    old = warnings.showwarning
+    warnings.showwarning = _showwarning
+    try:
+        return int(args._run(args) or 0)
+    except InvstatError as exc:
+        msg = " ".join(str(exc).split())
+        sys.stderr.write(f"invstat: error: {msg}\n")
+        return exc.exit_code
+    except KeyboardInterrupt:
+        sys.stderr.write("invstat: interrupted\n")
+        return 130
+    finally:
+        warnings.showwarning = old
+
+
+if __name__ == "__main__":  # pragma: no cover
+    raise SystemExit(main())
