@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from . import tolerances
 from .api import solve
+from .batch import jacobian_batch, solve_batch
 from .calibrate import calibrate
 from .criterion import (
     Criterion,
@@ -70,6 +71,7 @@ __all__ = [
     "is_nonneg_number",
     "is_positive_int",
     "is_positive_number",
+    "jacobian_batch",
     "load_model",
     "make_criterion",
     "model_from_dict",
@@ -77,6 +79,7 @@ __all__ = [
     "register_criterion",
     "result_from_forces",
     "solve",
+    "solve_batch",
     "tolerances",
     "validate_plan",
 ]

@@ -37,6 +37,7 @@ COMMANDS = {
     "model": "model",
     "criteria": "criteria",
     "calibrate": "calibrate",
+    "sweep": "sweep",
 }
 
 #: Result status -> exit code.

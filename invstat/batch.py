@@ -1,0 +1,807 @@
+"""Batch solves: many plans (or model-parameter sets) of one model under one criterion.
+
+``solve_batch(model, criterion, plans)`` returns one row of muscle forces per case;
+``jacobian_batch`` adds the derivatives of every force with respect to chosen plan keys or model
+parameters. Cases are processed in chunks, so a million-case sweep streams through
+:func:`iter_batches` in bounded memory; ``scheduler=`` spreads the chunks over a Dask cluster.
+
+How the cases are solved
+------------------------
+Closed-form criteria (those whose :meth:`~invstat.Criterion.forces_expression` is an SX
+expression, e.g. ``spring``) are turned into ONE CasADi function of the varied entries of the
+parameter vector: the fixed entries are substituted as constants (so the expression folds to a
+few hundred operations), the Jacobian and the equilibrium residual are differentiated or built
+symbolically from the same reduced closed form (never a symbolic solve of the full KKT system),
+the function is JIT-compiled with the system C compiler where one is present (CasADi's ``shell``
+compiler; otherwise CasADi's SX virtual machine is used: same numbers, slower) and mapped with
+threads over the cases of a chunk, so a chunk costs one call.
+
+Criteria without a closed form are solved case by case with their own ``solve`` (the result is
+then exactly the one-at-a-time result); each case's status, residual and message are kept.
+
+Every case is one column of the parameter vector ``p = [plan ; model parameters]``
+(:class:`invstat.statics.Equilibrium`): the plan's columns name entries of ``p`` (plan keys such
+as ``dtr``, or model-parameter names such as ``loads.bite_right_first_molar.magnitude``); every
+other entry keeps its value from ``plan=``/``params=`` or the model.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import threading
+import warnings
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from . import tolerances as tol
+from .criterion import Criterion
+from .errors import InvstatError, InvstatWarning, MechanismError, OptionError, PlanError
+from .model import Model, load_model
+from .plan import PLAN_KEYS
+from .registry import make_criterion
+from .statics import Equilibrium, equilibrium
+
+__all__ = ["BatchDiagnostics", "CaseSet", "iter_batches", "jacobian_batch", "solve_batch"]
+
+#: Cases per chunk for compiled (closed-form) criteria.
+COMPILED_CHUNK = 100_000
+#: Cases per chunk for criteria solved case by case.
+LOOP_CHUNK = 200
+#: ``jit=None`` compiles only when a run has at least this many cases (compiling costs ~0.5 s).
+JIT_MIN_CASES = 20_000
+#: Flags given to the C compiler for JIT.
+JIT_FLAGS = ("-O2",)
+
+_STATUS_CODES = {"optimal": 0, "optimal_inaccurate": 1, "infeasible": 2, "iteration_limit": 3,
+                 "solver_error": 4}
+_STATUS_ARRAY = np.array(list(_STATUS_CODES), dtype=object)
+
+
+# -- the cases --------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class CaseSet:
+    """The cases of a batch: the names of the varied entries of ``p`` and a base vector.
+
+    Attributes
+    ----------
+    names : tuple of str
+        Plan keys and/or model-parameter names, one per column of the case table.
+    base : (n_p,) float
+        Parameter vector every case starts from (``plan=``/``params=`` applied).
+    values : (N, len(names)) float or None
+        The case table (None for lazily generated cases such as a grid).
+    index : pandas.Index or None
+        Row labels of the output (the input DataFrame's index).
+    """
+
+    names: tuple[str, ...]
+    base: np.ndarray
+    values: np.ndarray | None
+    index: Any = None
+
+    @property
+    def n_cases(self) -> int:
+        return 0 if self.values is None else int(self.values.shape[0])
+
+
+def _case_table(plans, keys: Sequence[str] | None, eq: Equilibrium,
+                base: np.ndarray) -> tuple[tuple[str, ...], np.ndarray, Any]:
+    """(names, (N, k) float array, index) from a DataFrame, an array or a list of mappings."""
+    import pandas as pd
+
+    index = None
+    if isinstance(plans, pd.DataFrame):
+        if keys is not None:
+            raise PlanError("keys= is only for array plans; a DataFrame's columns are its keys")
+        names = tuple(str(c) for c in plans.columns)
+        try:
+            values = plans.to_numpy(dtype=float, copy=True)
+        except (TypeError, ValueError) as exc:
+            raise PlanError(f"every column of the plans DataFrame must be numeric ({exc})") \
+                from None
+        index = plans.index
+    elif isinstance(plans, Mapping):
+        raise PlanError("plans must be many cases: a DataFrame (columns = plan keys), an (N, k) "
+                        "array with keys=, or a list of plan mappings; for one plan use "
+                        "invstat.solve(model, criterion, plan=...)")
+    elif (isinstance(plans, Sequence) and not isinstance(plans, (str, bytes))
+          and plans and all(isinstance(r, Mapping) for r in plans)):
+        if keys is not None:
+            raise PlanError("keys= is only for array plans; the mappings name their keys")
+        names = tuple(dict.fromkeys(k for r in plans for k in r))
+        values = np.empty((len(plans), len(names)))
+        for j, name in enumerate(names):
+            default = base[eq.index(name)]
+            for i, r in enumerate(plans):
+                v = r.get(name, default)
+                if isinstance(v, bool) or not isinstance(v, (int, float, np.integer,
+                                                             np.floating)):
+                    raise PlanError(f"case {i}: {name!r} must be a number, got {v!r}")
+                values[i, j] = float(v)
+    else:
+        try:
+            values = np.array(plans, dtype=float, copy=True)
+        except (TypeError, ValueError) as exc:
+            raise PlanError(f"plans must be a DataFrame, an (N, k) numeric array with keys= or "
+                            f"a list of plan mappings ({exc})") from None
+        if keys is None:
+            raise PlanError("array plans need keys=[...] naming each column (plan keys such as "
+                            f"{', '.join(PLAN_KEYS[:3])}, ... or model-parameter names)")
+        names = tuple(str(k) for k in keys)
+        if values.ndim == 1 and len(names) == 1:
+            values = values[:, None]
+        if values.ndim != 2 or values.shape[1] != len(names):
+            raise PlanError(f"array plans must have shape (N, {len(names)}) for keys "
+                            f"{list(names)}, got {values.shape}")
+    if len(set(names)) != len(names):
+        dup = sorted({n for n in names if names.count(n) > 1})
+        raise PlanError(f"plan column(s) {dup} appear more than once")
+    eq.validate_params(names)  # unknown names, missing segments/pivots -> PlanError
+    bad = ~np.isfinite(values)
+    if bad.any():
+        i, j = map(int, np.argwhere(bad)[0])
+        raise PlanError(f"case {i}: {names[j]!r} is {float(values[i, j])}; every value must "
+                        f"be finite ({int(bad.sum())} non-finite value(s) in the plans)")
+    return names, values, index
+
+
+def _base_vector(eq: Equilibrium, plan, params) -> np.ndarray:
+    return eq.parameter_vector(plan, params)
+
+
+# -- compiled closed forms ----------------------------------------------------------------------
+def find_compiler() -> str | None:
+    """The C compiler used for JIT (``$CC``, else gcc, cc or clang on the PATH), or None."""
+    for name in (os.environ.get("CC"), "gcc", "cc", "clang"):
+        if name and shutil.which(name):
+            return name
+    return None
+
+
+class _Compiled:
+    """One CasADi function of the varied parameters ``x`` -> forces (+ Jacobian, residual)."""
+
+    def __init__(self, eq: Equilibrium, forces, names: tuple[str, ...], base: np.ndarray,
+                 wrt: tuple[str, ...], jit: bool, label: str, residual: bool = True):
+        import casadi as ca
+
+        inputs = tuple(dict.fromkeys(names + wrt))
+        self.inputs = inputs
+        self.names = names
+        self.n = eq.n_muscles
+        self.k = len(wrt)
+        pos = {eq.index(nm): j for j, nm in enumerate(inputs)}
+        x = ca.SX.sym("x", len(inputs))
+        pe = ca.vertcat(*[x[pos[i]] if i in pos else ca.SX(float(base[i]))
+                          for i in range(base.size)])
+        F = ca.substitute(forces, eq.p, pe)
+        outs = [F]
+        if wrt:
+            xw = ca.vertcat(*[x[inputs.index(w)] for w in wrt])
+            outs.append(ca.reshape(ca.jacobian(F, xw), self.n * self.k, 1))  # column-major
+        # equilibrium residual with minimum-norm reactions, relative to the load (as Result)
+        r = eq.reactions(F)
+        res = eq.A_F @ F + eq.A_R @ r + eq.w
+        scale = ca.fmax(sum(ca.norm_2(eq.load_forces[i, :].T)
+                            for i in range(eq.load_forces.shape[0])) if eq.load_forces.shape[0]
+                        else ca.SX(0.0), 1.0)
+        self.residual = bool(residual)
+        if residual:
+            outs.append(ca.substitute(ca.norm_2(res) / scale, eq.p, pe))
+        self.jit = False
+        self.n_instructions = ca.Function("f", [x], outs).n_instructions()
+        opts: dict[str, Any] = {}
+        compiler = find_compiler() if jit else None
+        if jit and compiler is None:
+            warnings.warn("no C compiler found (set $CC or install gcc): batch solves use "
+                          "CasADi's virtual machine instead of JIT (same numbers, slower)",
+                          InvstatWarning, stacklevel=4)
+        if compiler is not None:
+            opts = {"jit": True, "compiler": "shell",
+                    "jit_options": {"compiler": compiler, "flags": list(JIT_FLAGS),
+                                    "verbose": False}}
+            try:
+                self.f = ca.Function(label, [x], outs, opts)
+                self.jit = True
+            except RuntimeError as exc:  # compiler present but failing: fall back
+                why = " ".join(str(exc).split())[:200]
+                warnings.warn(f"JIT compilation with {compiler!r} failed; batch solves use "
+                              f"CasADi's virtual machine instead ({why})",
+                              InvstatWarning, stacklevel=4)
+        if not self.jit:
+            self.f = ca.Function(label, [x], outs)
+        self._maps: dict[tuple[int, int], Any] = {}
+        self._lock = threading.Lock()
+
+    def __call__(self, X: np.ndarray, threads: int) -> dict[str, np.ndarray]:
+        """Evaluate ``X`` ((c, len(inputs)) float) in one mapped call."""
+        c = X.shape[0]
+        key = (c, threads)
+        with self._lock:
+            fm = self._maps.get(key)
+            if fm is None:
+                fm = (self.f.map(c, "thread", threads) if threads > 1 else self.f.map(c))
+                if len(self._maps) > 8:
+                    self._maps.clear()
+                self._maps[key] = fm
+        # evaluate through CasADi's buffer interface: numpy memory in and out, no DM copies.
+        # Row-major (c, m) numpy is column-major (m, c), the layout of the mapped function.
+        Xc = np.ascontiguousarray(X, dtype=float)
+        F = np.empty((c, self.n))
+        outs = [F]
+        J = None
+        if self.k:
+            J = np.empty((c, self.k, self.n))  # column-major (n, k) per case
+            outs.append(J)
+        residual = np.empty(c) if self.residual else None
+        if residual is not None:
+            outs.append(residual)
+        buf, evaluate = fm.buffer()
+        buf.set_arg(0, memoryview(Xc))
+        for j, arr in enumerate(outs):
+            buf.set_res(j, memoryview(arr))
+        evaluate()
+        res = {"forces": F}
+        if residual is not None:
+            res["residual"] = residual
+        if J is not None:
+            res["jacobian"] = np.ascontiguousarray(J.transpose(0, 2, 1))
+        return res
+
+
+_COMPILED: dict[tuple, _Compiled] = {}
+_COMPILED_LOCK = threading.Lock()
+
+
+_MODEL_KEYS: dict[int, tuple[Model, str]] = {}
+
+
+def _model_key(model: Model) -> str:
+    """A content hash of the model (cached per model object)."""
+    hit = _MODEL_KEYS.get(id(model))
+    if hit is not None and hit[0] is model:
+        return hit[1]
+    key = hashlib.sha1(model.to_toml().encode()).hexdigest()
+    if len(_MODEL_KEYS) > 64:
+        _MODEL_KEYS.clear()
+    _MODEL_KEYS[id(model)] = (model, key)
+    return key
+
+
+def _compiled(eq: Equilibrium, crit: Criterion, names, base, wrt, jit,
+              residual: bool = True) -> _Compiled | None:
+    key = (_model_key(eq.model), crit.name, repr(sorted(crit.params.items())), names,
+           np.asarray(base, float).tobytes(), wrt, bool(jit), bool(residual))
+    with _COMPILED_LOCK:
+        hit = _COMPILED.get(key)
+    if hit is not None:
+        return hit
+    forces = crit.forces_expression(eq)
+    if forces is None:
+        return None
+    fn = _Compiled(eq, forces, names, base, wrt, jit, residual=residual,
+                   label=f"invstat_{crit.name}_{hashlib.sha1(repr(key).encode()).hexdigest()[:10]}")
+    with _COMPILED_LOCK:
+        if len(_COMPILED) > 32:
+            _COMPILED.clear()
+        _COMPILED[key] = fn
+    return fn
+
+
+# -- one chunk ------------------------------------------------------------------------------------
+def _status_of_residual(F: np.ndarray, residual: np.ndarray) -> np.ndarray:
+    finite = np.isfinite(F).all(axis=1) & np.isfinite(residual)
+    code = np.where(residual <= tol.EQUILIBRIUM_RTOL, _STATUS_CODES["optimal"],
+                    _STATUS_CODES["optimal_inaccurate"])
+    return np.where(finite, code, _STATUS_CODES["solver_error"]).astype(np.int8)
+
+
+def _solve_chunk(eq: Equilibrium, crit: Criterion, names, base, X, wrt, jit, threads,
+                 diagnostics: bool = True) -> dict[str, Any]:
+    """Solve the cases ``X`` ((c, k) float): forces, status codes, residual (+ jacobian).
+
+    Without ``diagnostics`` a compiled closed form skips the residual (status and residual
+    are then None)."""
+    comp = _compiled(eq, crit, names, base, wrt, jit, residual=diagnostics)
+    if comp is not None:
+        inputs = comp.inputs
+        if inputs != names:  # wrt keys not varied: their base values
+            full = np.empty((X.shape[0], len(inputs)))
+            full[:, :len(names)] = X
+            for j, nm in enumerate(inputs[len(names):], start=len(names)):
+                full[:, j] = base[eq.index(nm)]
+            X = full
+        out = comp(X, threads)
+        if diagnostics:
+            out["status"] = _status_of_residual(out["forces"], out["residual"])
+        else:
+            out["status"] = out["residual"] = None
+        out["nit"] = np.zeros(X.shape[0], np.int32)
+        out["message"] = None
+        out["compiled"] = "jit" if comp.jit else "casadi_vm"
+        return out
+    return _loop_chunk(eq, crit, names, base, X, wrt)
+
+
+def _loop_chunk(eq, crit, names, base, X, wrt) -> dict[str, Any]:
+    """Case-by-case solves with the criterion's own ``solve`` (and sensitivities)."""
+    c, n = X.shape[0], eq.n_muscles
+    idx = [eq.index(nm) for nm in names]
+    F = np.full((c, n), np.nan)
+    status = np.empty(c, np.int8)
+    residual = np.full(c, np.nan)
+    nit = np.zeros(c, np.int32)
+    messages: list[str] = []
+    J = np.full((c, n, len(wrt)), np.nan) if wrt else None
+    sens = _sensitivity_function(crit) if wrt else None
+    for i in range(c):
+        p = base.copy()
+        p[idx] = X[i]
+        try:
+            eq.check_mechanism(p)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", InvstatWarning)
+                res = crit.solve(eq, p)
+        except MechanismError as exc:
+            status[i] = _STATUS_CODES["infeasible"]
+            messages.append(" ".join(str(exc).split()))
+            continue
+        except InvstatError as exc:
+            status[i] = _STATUS_CODES["infeasible" if exc.exit_code == 4 else "solver_error"]
+            messages.append(" ".join(str(exc).split()))
+            continue
+        F[i] = res.x
+        status[i] = _STATUS_CODES[res.status]
+        residual[i] = res.residual
+        nit[i] = res.nit
+        messages.append(res.message)
+        if sens is not None:
+            J[i] = sens(eq, p, res, wrt)
+    out = {"forces": F, "status": status, "residual": residual, "nit": nit,
+           "message": messages, "compiled": "loop"}
+    if J is not None:
+        out["jacobian"] = J
+    return out
+
+
+def _sensitivity_function(crit: Criterion):
+    """``f(eq, p, result, wrt) -> (n, len(wrt))`` for criteria without a closed form."""
+    fn = getattr(crit, "jacobian", None) or getattr(crit, "sensitivity", None)
+    if fn is None:
+        raise OptionError(
+            f"criterion {crit.name!r} has no closed-form forces and no sensitivity method, so "
+            "jacobian_batch cannot differentiate it; use a closed-form criterion such as "
+            "'spring' or a criterion that provides jacobian(eq, p, result, wrt)")
+
+    def call(eq, p, res, wrt):
+        return np.asarray(fn(eq, p, res, wrt), float).reshape(eq.n_muscles, len(wrt))
+
+    return call
+
+
+# -- orchestration ------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class _Job:
+    """Everything a worker needs to solve chunks (picklable: the model travels as TOML)."""
+
+    model_toml: str
+    model_name: str
+    criterion: str
+    options: tuple
+    names: tuple[str, ...]
+    base: np.ndarray
+    wrt: tuple[str, ...]
+    jit: bool
+    threads: int
+    diagnostics: bool = True
+
+    def setup(self) -> tuple[Equilibrium, Criterion]:
+        return _job_setup(self)
+
+
+_SETUPS: dict[str, tuple[Equilibrium, Criterion]] = {}
+
+
+def _job_setup(job: _Job) -> tuple[Equilibrium, Criterion]:
+    from .model import model_from_toml
+
+    key = hashlib.sha1(repr((job.model_toml, job.criterion, job.options)).encode()).hexdigest()
+    hit = _SETUPS.get(key)
+    if hit is None:
+        model = model_from_toml(job.model_toml, file=job.model_name or "<dask job>")
+        crit = make_criterion(job.criterion, **dict(job.options))
+        hit = (equilibrium(model), crit)
+        if len(_SETUPS) > 16:
+            _SETUPS.clear()
+        _SETUPS[key] = hit
+    return hit
+
+
+def _run_job_chunk(job: _Job, X: np.ndarray) -> dict[str, Any]:
+    """Dask task: one chunk through the batch path (engines are cached per worker process)."""
+    eq, crit = job.setup()
+    return _solve_chunk(eq, crit, job.names, job.base, X, job.wrt, job.jit, job.threads,
+                        job.diagnostics)
+
+
+def _resolve_criterion(criterion, options) -> Criterion:
+    return make_criterion(criterion, **dict(options or {}))
+
+
+def _chunks_of(values: np.ndarray, size: int) -> Iterator[np.ndarray]:
+    for start in range(0, values.shape[0], size):
+        yield values[start:start + size]
+
+
+def iter_batches(model: str | Path | Model, criterion: str | Criterion = "spring",
+                 plans=None, *, keys: Sequence[str] | None = None,
+                 plan: Mapping[str, float] | None = None,
+                 params: Mapping[str, float] | None = None,
+                 options: Mapping[str, Any] | None = None, wrt: Sequence[str] | None = None,
+                 chunk_size: int | None = None, jit: bool | None = None,
+                 threads: int | None = None, scheduler=None,
+                 diagnostics: bool = True,
+                 chunks: Iterable[np.ndarray] | None = None, n_cases: int | None = None,
+                 progress: Callable[[int], None] | None = None,
+                 ) -> Iterator[tuple[Any, dict[str, Any]]]:
+    """Solve cases chunk by chunk, yielding ``(index, arrays)`` in case order.
+
+    ``arrays`` holds ``"forces"`` ((c, n) N), ``"status"`` ((c,) str), ``"residual"`` ((c,)),
+    ``"nit"``, ``"message"`` (list of str or None), ``"cases"`` ((c, k) the case values) and,
+    with ``wrt``, ``"jacobian"`` ((c, n, len(wrt)), N per mm / N per deg / N per unit of a model
+    parameter). ``diagnostics=False`` lets a compiled closed form skip the residual
+    (``"status"`` and ``"residual"`` are then None). Memory stays bounded by a few chunks, so
+    this is the streaming form of :func:`solve_batch` (``invstat sweep`` writes its output with it).
+
+    Parameters
+    ----------
+    model, criterion, plans, keys, plan, params, options, chunk_size, jit, threads, scheduler
+        As in :func:`solve_batch`.
+    wrt : sequence of str, optional
+        Plan keys or model-parameter names to differentiate the forces with respect to.
+    chunks : iterable of (c, k) float arrays, optional
+        Instead of ``plans``: the case table already cut into chunks (e.g. a lazily generated
+        grid); then ``keys`` names the columns.
+    n_cases : int, optional
+        Total number of cases when ``chunks`` is given (decides ``jit=None``).
+    progress : callable, optional
+        Called with the number of cases finished after each chunk.
+    """
+    m = load_model(model)
+    crit = _resolve_criterion(criterion, options)
+    eq = equilibrium(m)
+    base = _base_vector(eq, plan, params)
+    wrt_t = tuple(str(w) for w in (wrt or ()))
+    if len(set(wrt_t)) != len(wrt_t):
+        raise PlanError(f"wrt names a parameter more than once: {list(wrt_t)}")
+    eq.validate_params(wrt_t)
+    closed = crit.forces_expression(eq) is not None
+    size = int(chunk_size or (COMPILED_CHUNK if closed else LOOP_CHUNK))
+    if size < 1:
+        raise OptionError(f"chunk_size must be a positive integer, got {chunk_size!r}")
+    if chunks is None:
+        if plans is None:
+            raise PlanError("solve_batch needs plans (a DataFrame, an array with keys= or a "
+                            "list of plan mappings)")
+        names, values, index = _case_table(plans, keys, eq, base)
+        total = values.shape[0]
+        chunk_iter = _chunks_of(values, size)
+        offsets_index = index
+    else:
+        if keys is None:
+            raise PlanError("chunks= needs keys= naming the columns")
+        names = tuple(keys)
+        eq.validate_params(names)
+        total = n_cases
+        chunk_iter = iter(chunks)
+        offsets_index = None
+    if jit is None:
+        jit = closed and find_compiler() is not None and (total is None
+                                                          or total >= JIT_MIN_CASES)
+    client, owned = _client_for(scheduler)
+    try:
+        if client is None:
+            n_threads = int(threads or os.cpu_count() or 1)
+            results = (_solve_chunk(eq, crit, names, base, X, wrt_t, bool(jit), n_threads,
+                                    diagnostics) | {"cases": X}
+                       for X in _checked(chunk_iter, names))
+        else:
+            job = _Job(model_toml=m.to_toml(), model_name=m.name or "", criterion=crit.name,
+                       options=tuple(sorted(crit.params.items())), names=names, base=base,
+                       wrt=wrt_t, jit=bool(jit), threads=int(threads or 1),
+                       diagnostics=diagnostics)
+            results = _dask_results(client, job, _checked(chunk_iter, names))
+        done = 0
+        for out in results:
+            c = out["forces"].shape[0]
+            idx = (offsets_index[done:done + c] if offsets_index is not None
+                   else range(done, done + c))
+            out = dict(out)
+            if out["status"] is not None:
+                out["status"] = _STATUS_ARRAY[out["status"]]
+            done += c
+            if progress is not None:
+                progress(done)
+            yield idx, out
+    finally:
+        if owned:
+            cluster = getattr(client, "cluster", None)
+            client.close()
+            if cluster is not None:
+                cluster.close()
+
+
+def _checked(chunks: Iterable[np.ndarray], names) -> Iterator[np.ndarray]:
+    for X in chunks:
+        X = np.asarray(X, float)
+        if X.ndim != 2 or X.shape[1] != len(names):
+            raise PlanError(f"a chunk of cases must have shape (c, {len(names)}), got {X.shape}")
+        if not np.isfinite(X).all():
+            raise PlanError("every case value must be finite")
+        yield X
+
+
+def _dask_results(client, job: _Job, chunks: Iterator[np.ndarray]) -> Iterator[dict]:
+    """Submit chunks to Dask with bounded look-ahead; yield results in order."""
+    from collections import deque
+
+    n_workers = max(len(client.scheduler_info().get("workers", {})), 1)
+    ahead = 2 * n_workers
+    job_f = client.scatter(job, broadcast=True)
+    pending: deque = deque()
+    for X in chunks:
+        pending.append((client.submit(_run_job_chunk, job_f, X, pure=False), X))
+        if len(pending) >= ahead:
+            fut, Xd = pending.popleft()
+            yield fut.result() | {"cases": Xd}
+    while pending:
+        fut, Xd = pending.popleft()
+        yield fut.result() | {"cases": Xd}
+
+
+def _client_for(scheduler):
+    """(client or None, whether we own it) for ``scheduler``.
+
+    None, ``"in-process"`` or ``"none"``: no Dask. ``"local:N"``: a new LocalCluster of N worker
+    processes with one thread each (closed after the run). An address (``tcp://host:8786``): a
+    client of that scheduler. A ``distributed.Client``: used as is.
+    """
+    if scheduler is None or (isinstance(scheduler, str)
+                             and scheduler.strip().lower() in ("", "in-process", "none")):
+        return None, False
+    try:
+        import distributed
+    except ImportError:  # pragma: no cover - depends on the environment
+        raise OptionError("scheduler= needs Dask: pip install 'invstat[dask]'") from None
+    if isinstance(scheduler, distributed.Client):
+        return scheduler, False
+    if not isinstance(scheduler, str):
+        raise OptionError(f"scheduler must be None, 'in-process', 'local:N', a scheduler "
+                          f"address or a distributed.Client, got {scheduler!r}")
+    text = scheduler.strip()
+    if text.lower().startswith("local"):
+        _, _, count = text.partition(":")
+        try:
+            n = int(count) if count else (os.cpu_count() or 1)
+        except ValueError:
+            n = 0
+        if n < 1:
+            raise OptionError(f"scheduler {scheduler!r}: expected local:N with N a positive "
+                              "integer number of worker processes")
+        cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
+                                           dashboard_address=None)
+        return distributed.Client(cluster), True
+    try:
+        return distributed.Client(text, timeout="10s"), True
+    except OSError as exc:
+        raise OptionError(f"cannot reach the Dask scheduler at {text!r} ({exc}); start one "
+                          "with `dask scheduler` or use --scheduler local:N") from None
+
+
+# -- public entry points -----------------------------------------------------------------------
+@dataclass(frozen=True)
+class BatchDiagnostics:
+    """Per-case diagnostics of a batch solve (returned with ``diagnostics=True``).
+
+    Attributes
+    ----------
+    table : pandas.DataFrame
+        One row per case: ``status`` (a :data:`invstat.STATUSES` word), ``residual`` (relative
+        equilibrium residual, as :attr:`invstat.Result.residual`), ``nit`` and ``message``.
+    method : str
+        ``"jit"`` (compiled closed form), ``"casadi_vm"`` (closed form, CasADi virtual machine)
+        or ``"loop"`` (the criterion's own solve, case by case).
+    """
+
+    table: Any
+    method: str
+
+    @property
+    def status(self):
+        return self.table["status"]
+
+    @property
+    def residual(self):
+        return self.table["residual"]
+
+    @property
+    def all_optimal(self) -> bool:
+        return bool((self.table["status"] == "optimal").all())
+
+
+def _collect(gen, muscles, wrt, want_diag):
+    import pandas as pd
+
+    F_parts, J_parts, idx_parts, diag_parts = [], [], [], []
+    method = ""
+    for idx, out in gen:
+        F_parts.append(out["forces"])
+        idx_parts.append(idx)
+        if wrt:
+            J_parts.append(out["jacobian"])
+        method = out["compiled"]
+        if want_diag:
+            c = out["forces"].shape[0]
+            msgs = out["message"] if out["message"] is not None else [""] * c
+            diag_parts.append(pd.DataFrame({"status": out["status"],
+                                            "residual": out["residual"],
+                                            "nit": out["nit"], "message": msgs}))
+    n = len(muscles)
+    # one copy into a column-major block, which pandas then wraps without copying
+    F = np.empty((n, sum(p.shape[0] for p in F_parts))).T
+    start = 0
+    for part in F_parts:
+        F[start:start + part.shape[0]] = part
+        start += part.shape[0]
+    index = _join_index(idx_parts)
+    forces = pd.DataFrame(F, columns=list(muscles), index=index, copy=False)
+    jac = None
+    if wrt:
+        J = np.concatenate(J_parts) if J_parts else np.zeros((0, n, len(wrt)))
+        cols = pd.MultiIndex.from_product([list(muscles), list(wrt)], names=["muscle", "wrt"])
+        jac = pd.DataFrame(J.reshape(J.shape[0], -1), columns=cols, index=index)
+    diag = None
+    if want_diag:
+        table = (pd.concat(diag_parts, ignore_index=True) if diag_parts else
+                 pd.DataFrame(columns=["status", "residual", "nit", "message"]))
+        table.index = index
+        diag = BatchDiagnostics(table=table, method=method)
+    return forces, jac, diag
+
+
+def _join_index(parts):
+    import pandas as pd
+
+    if not parts:
+        return pd.RangeIndex(0)
+    if all(isinstance(p, range) for p in parts):
+        return pd.RangeIndex(parts[0].start, parts[-1].stop)
+    return parts[0].append(list(parts[1:])) if len(parts) > 1 else parts[0]
+
+
+def solve_batch(model: str | Path | Model, criterion: str | Criterion = "spring", plans=None, *,
+                keys: Sequence[str] | None = None, plan: Mapping[str, float] | None = None,
+                params: Mapping[str, float] | None = None,
+                options: Mapping[str, Any] | None = None, diagnostics: bool = False,
+                chunk_size: int | None = None, jit: bool | None = None,
+                threads: int | None = None, scheduler=None,
+                progress: Callable[[int], None] | None = None):
+    """Muscle forces of many cases: one row per case, one column per muscle.
+
+    Parameters
+    ----------
+    model : str, path or Model
+        A model file, a bundled name or a loaded :class:`~invstat.Model`.
+    criterion : str or Criterion, default "spring"
+    plans : pandas.DataFrame, (N, k) array or list of mappings
+        The cases. A DataFrame's columns (an array's ``keys``) name plan keys (``dtr`` mm,
+        ``drot`` deg, ...) or model parameters (``Model.parameters()`` names); entries not
+        named keep the value from ``plan``/``params``/the model.
+    keys : sequence of str, optional
+        Column names for an array ``plans``.
+    plan, params : mapping, optional
+        The base plan and model-parameter overrides every case starts from.
+    options : mapping, optional
+        Criterion options.
+    diagnostics : bool, default False
+        Also return a :class:`BatchDiagnostics` (status, residual, iterations, message per case).
+    chunk_size : int, optional
+        Cases per chunk (default 100,000 for closed forms, 200 case-by-case).
+    jit : bool, optional
+        JIT-compile closed forms with the C compiler. None (default): when a compiler is found
+        and there are at least :data:`JIT_MIN_CASES` cases. Without a compiler the CasADi
+        virtual machine is used (with a warning if ``jit=True`` was asked for).
+    threads : int, optional
+        Threads of CasADi's map over the cases of a chunk (default: all cores in-process, one
+        per Dask worker).
+    scheduler : None, str or distributed.Client, optional
+        None or ``"in-process"`` (default); ``"local:N"`` (a LocalCluster of N processes), a
+        scheduler address, or a Client. Each chunk runs the same batch path on a worker, so the
+        results equal the in-process ones.
+    progress : callable, optional
+        ``progress(n_done)`` after each chunk.
+
+    Returns
+    -------
+    forces : pandas.DataFrame, (N, n_muscles), N
+        Indexed like ``plans`` (a DataFrame) or 0..N-1. A case that failed has NaN forces.
+    diagnostics : BatchDiagnostics
+        Only with ``diagnostics=True``.
+
+    Raises
+    ------
+    PlanError
+        Unknown key, wrong shape, non-finite value, a key whose segment or pivot is missing.
+    OptionError, UnknownCriterionError, ModelFileError
+
+    Examples
+    --------
+    >>> import pandas as pd, invstat
+    >>> plans = pd.DataFrame({"dtr": [0.0, 5.0], "drot": [0.0, -2.0]})
+    >>> F = invstat.solve_batch("default", "spring", plans)
+    >>> round(F.loc[0, "superficial_masseter_right"], 1)
+    137.1
+    """
+    m = load_model(model)
+    gen = iter_batches(m, criterion, plans, keys=keys, plan=plan, params=params,
+                       options=options, chunk_size=chunk_size, jit=jit, threads=threads,
+                       scheduler=scheduler, progress=progress, diagnostics=diagnostics)
+    forces, _, diag = _collect(gen, tuple(m.muscles), (), diagnostics)
+    return (forces, diag) if diagnostics else forces
+
+
+def jacobian_batch(model: str | Path | Model, criterion: str | Criterion = "spring",
+                   plans=None, *, wrt: Sequence[str] | None = None,
+                   keys: Sequence[str] | None = None, plan: Mapping[str, float] | None = None,
+                   params: Mapping[str, float] | None = None,
+                   options: Mapping[str, Any] | None = None, diagnostics: bool = False,
+                   chunk_size: int | None = None, jit: bool | None = None,
+                   threads: int | None = None, scheduler=None,
+                   progress: Callable[[int], None] | None = None):
+    """Muscle forces and their derivatives for many cases.
+
+    Parameters
+    ----------
+    wrt : sequence of str, optional
+        Plan keys or model-parameter names to differentiate with respect to (default: all 8
+        plan keys the model's segments allow).
+    others
+        As in :func:`solve_batch`.
+
+    Returns
+    -------
+    forces : pandas.DataFrame, (N, n_muscles), N
+    jacobian : pandas.DataFrame, (N, n_muscles * len(wrt))
+        Columns are a MultiIndex ``(muscle, wrt)``; values are ``dF_muscle / d wrt`` (N per mm,
+        N per degree, or N per unit of the model parameter).
+        ``jacobian.to_numpy().reshape(N, n_muscles, len(wrt))`` gives the array.
+    diagnostics : BatchDiagnostics
+        Only with ``diagnostics=True``.
+    """
+    m = load_model(model)
+    if wrt is None:
+        wrt = _default_wrt(m)
+    gen = iter_batches(m, criterion, plans, keys=keys, plan=plan, params=params,
+                       options=options, wrt=wrt, chunk_size=chunk_size, jit=jit,
+                       threads=threads, scheduler=scheduler, progress=progress,
+                       diagnostics=diagnostics)
+    forces, jac, diag = _collect(gen, tuple(m.muscles), tuple(wrt), diagnostics)
+    return (forces, jac, diag) if diagnostics else (forces, jac)
+
+
+def _default_wrt(model: Model) -> tuple[str, ...]:
+    """The plan keys whose segment (and pivot, for rotations) the model has."""
+    from .plan import PLAN_SEGMENTS
+
+    out = []
+    for key in PLAN_KEYS:
+        seg = model.segments.get(PLAN_SEGMENTS[key])
+        if seg is not None and (key == "dtr" or seg.pivot is not None):
+            out.append(key)
+    return tuple(out)
