@@ -35,6 +35,7 @@ from .errors import (
     SolverError,
     UnknownCriterionError,
 )
+from .formulation import Builder, Formulation, OptimisationCriterion
 from .model import Model, load_model, model_from_dict, model_from_toml
 from .plan import PLAN_KEYS, PLAN_UNITS, validate_plan
 from .registry import available_criteria, get_criterion, make_criterion, register_criterion
@@ -47,8 +48,10 @@ __all__ = [
     "PLAN_KEYS",
     "PLAN_UNITS",
     "STATUSES",
+    "Builder",
     "Criterion",
     "Equilibrium",
+    "Formulation",
     "InfeasibleError",
     "InputError",
     "InvstatError",
@@ -56,6 +59,7 @@ __all__ = [
     "MechanismError",
     "Model",
     "ModelFileError",
+    "OptimisationCriterion",
     "Option",
     "OptionError",
     "PlanError",

@@ -129,11 +129,12 @@ class Result:
 
     def to_dict(self) -> dict[str, Any]:
         """The JSON output contract (``invstat solve --json``) plus diagnostics."""
+        solved = bool(np.all(np.isfinite(self.x)))  # no forces for infeasible/failed solves
         return {
             "criterion": self.criterion,
             "status": self.status,
-            "muscle_forces": self.muscle_forces,
-            "support_reactions": self.support_reactions,
+            "muscle_forces": self.muscle_forces if solved else None,
+            "support_reactions": self.support_reactions if solved else None,
             "loads": self.loads,
             "message": self.message,
             "objective": _json_float(self.fun),

@@ -22,3 +22,8 @@ REFERENCE_LENGTH_MM = 100.0
 IMPLAUSIBLE_EXTENT_MM = 5.0
 #: Unit vectors in ``[frame]`` must be unit and orthogonal to this tolerance (after normalising).
 FRAME_ORTHOGONALITY = 1e-3
+#: Relative slack of the optimal set in the second (tie-break) stage of a non-unique optimum.
+FACE_RTOL = 1e-9
+#: A force range over the optimal set wider than this (relative to the largest force) makes
+#: the optimum non-unique.
+NONUNIQUE_RTOL = 1e-6
