@@ -58,6 +58,12 @@ JIT_MIN_CASES = 20_000
 #: Flags given to the C compiler for JIT.
 JIT_FLAGS = ("-O2",)
 
+#: Ipopt options of the batch path's warm-started solver (on top of the backend's own).
+IPOPT_WARM_START = {"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6,
+                    "ipopt.warm_start_bound_push": 1e-8,
+                    "ipopt.warm_start_mult_bound_push": 1e-8,
+                    "ipopt.warm_start_slack_bound_push": 1e-8}
+
 _STATUS_CODES = {"optimal": 0, "optimal_inaccurate": 1, "infeasible": 2, "iteration_limit": 3,
                  "solver_error": 4}
 _STATUS_ARRAY = np.array(list(_STATUS_CODES), dtype=object)
@@ -326,7 +332,203 @@ def _solve_chunk(eq: Equilibrium, crit: Criterion, names, base, X, wrt, jit, thr
         out["message"] = None
         out["compiled"] = "jit" if comp.jit else "casadi_vm"
         return out
+    if not wrt:
+        fast = _optimisation_batch(eq, crit)
+        if fast is not None:
+            return fast.solve_chunk(names, base, X)
     return _loop_chunk(eq, crit, names, base, X, wrt)
+
+
+def _full_parameters(eq, names, base, X) -> np.ndarray:
+    """(n_p, c) column-major parameter vectors of the cases (casadi's layout)."""
+    P = np.repeat(np.asarray(base, float)[:, None], X.shape[0], axis=1)
+    P[[eq.index(nm) for nm in names], :] = X.T
+    return np.asfortranarray(P)
+
+
+class _OptimisationBatch:
+    """Batch path of an :class:`~invstat.formulation.OptimisationCriterion`.
+
+    The criterion's compiled problem (built once per model) is reused for every case:
+
+    * Clarabel: the data ``P, q, A, b`` of every case of a chunk come from one mapped call of
+      the problem's own data functions (fixed sparsity), and ONE Clarabel solver is kept and
+      given only the new data (``solver.update``) for each case;
+    * Ipopt: the one ``nlpsol`` is reused and warm-started from the previous case's solution
+      (cases of a sweep are neighbours).
+
+    A case whose first stage is not plainly optimal, whose residual is above tolerance, or
+    whose optimum may not be unique (the minimum-norm tie-break is needed) is solved with the
+    criterion's own ``solve``, so diagnoses, messages and tie-breaks are exactly the
+    one-at-a-time ones.
+    """
+
+    def __init__(self, eq, crit, form, prob):
+        import casadi as ca
+
+        self.eq, self.crit, self.form, self.prob = eq, crit, form, prob
+        self.kind = prob.solver_name
+        p = eq.p
+        n = eq.n_muscles
+        self.force_index = np.asarray(form.force_index)
+        self.reaction_index = (None if form.reaction_index is None
+                               else np.asarray(form.reaction_index))
+        F = ca.SX.sym("F", n)
+        if self.reaction_index is None:
+            r = eq.reactions(F)
+            ins = [p, F]
+        else:
+            r = ca.SX.sym("r", eq.n_reactions)
+            ins = [p, F, r]
+        res = eq.A_F @ F + eq.A_R @ r + eq.w
+        nl = eq.load_forces.shape[0]
+        scale = ca.fmax(sum(ca.norm_2(eq.load_forces[i, :].T) for i in range(nl))
+                        if nl else ca.SX(0.0), 1.0)
+        self._residual = ca.Function("residual", ins, [ca.norm_2(res) / scale])
+        self.tie_break = (crit.params.get("tie_break", "min_norm") == "min_norm"
+                          and form.conic)
+        if self.tie_break:
+            H = ca.hessian(form.objective, form.x)[0]
+            self._hessian = ca.Function("H", [form.x, form.p], [H])
+        if self.kind == "ipopt":
+            from .backends import IpoptBackend
+
+            # the same formulation, one nlpsol for the whole batch, warm-started from the
+            # previous case (x and multipliers); small initial barrier for a near start
+            self._ipopt = IpoptBackend().compile(form, **IPOPT_WARM_START)
+        if self.kind == "clarabel":
+            Pe = prob._fP(p)
+            Ae = prob._fA(p)
+            self._data = ca.Function("data", [p], [ca.vertcat(*Pe.nonzeros()), prob._fq(p),
+                                                    ca.vertcat(*Ae.nonzeros()), prob._fb(p)])
+            self._solver = None
+
+    def _map(self, f, c):
+        return f.map(c) if c > 1 else f
+
+    def solve_chunk(self, names, base, X) -> dict[str, Any]:
+        eq, c = self.eq, X.shape[0]
+        P = _full_parameters(eq, names, base, X)
+        xs = np.full((c, self.form.nx), np.nan)
+        status = np.empty(c, object)
+        native = [""] * c
+        nit = np.zeros(c, np.int32)
+        if self.kind == "clarabel":
+            self._clarabel(P, xs, status, native, nit)
+        else:
+            self._ipopt._last = None  # each chunk starts cold: results independent of chunking
+            for i in range(c):
+                sol = self._ipopt.solve(P[:, i], warm_start=True)
+                xs[i], status[i], native[i], nit[i] = sol.x, sol.status, sol.native_status, \
+                    sol.nit
+        F = xs[:, self.force_index].copy()
+        small = tol.FACE_RTOL * np.maximum(np.max(np.abs(F), axis=1, initial=0.0), 1.0)
+        F[(F < 0) & (F > -small[:, None])] = 0.0
+        ok = status == "optimal"
+        residual = np.full(c, np.nan)
+        if ok.any():
+            cols = np.flatnonzero(ok)
+            args = [P[:, cols], F[cols].T]
+            if self.reaction_index is not None:
+                args.append(xs[cols][:, self.reaction_index].T)
+            residual[cols] = np.asarray(self._map(self._residual, cols.size)(*args)).ravel()
+        fallback = ~ok | ~(residual <= tol.EQUILIBRIUM_RTOL)
+        if self.tie_break and ok.any():
+            fallback |= self._maybe_nonunique(P, xs, ok)
+        cls = self.form.objective_class
+        messages = [f"optimal ({cls} objective, {self.kind})"] * c
+        out_status = np.full(c, _STATUS_CODES["optimal"], np.int8)
+        for i in np.flatnonzero(fallback):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", InvstatWarning)
+                try:
+                    res = self.crit.solve(eq, P[:, i].copy())
+                except InvstatError as exc:
+                    F[i] = np.nan
+                    residual[i] = np.nan
+                    out_status[i] = _STATUS_CODES["infeasible" if exc.exit_code == 4
+                                                  else "solver_error"]
+                    messages[i] = " ".join(str(exc).split())
+                    continue
+            F[i] = res.x
+            residual[i] = res.residual
+            out_status[i] = _STATUS_CODES[res.status]
+            nit[i] = res.nit
+            messages[i] = res.message
+        return {"forces": F, "status": out_status, "residual": residual, "nit": nit,
+                "message": messages, "compiled": f"batch_{self.kind}",
+                "fallback": int(fallback.sum())}
+
+    def _clarabel(self, P, xs, status, native, nit) -> None:
+        import clarabel
+
+        from .backends import CLARABEL_STATUS
+
+        prob, c = self.prob, P.shape[1]
+        Pnz, q, Anz, b = (np.asarray(v, float) for v in self._data.map(c)(P)) if c > 1 else \
+            (np.asarray(v, float).reshape(-1, 1) for v in self._data(P[:, 0]))
+        spP, spA = prob._spP, prob._spA
+        for i in range(c):
+            if self._solver is None:
+                import scipy.sparse
+
+                Pm = scipy.sparse.csc_matrix((Pnz[:, i], np.asarray(spP.row()),
+                                              np.asarray(spP.colind())),
+                                             shape=(spP.size1(), spP.size2()))
+                Am = scipy.sparse.csc_matrix((Anz[:, i], np.asarray(spA.row()),
+                                              np.asarray(spA.colind())),
+                                             shape=(spA.size1(), spA.size2()))
+                self._solver = clarabel.DefaultSolver(Pm, q[:, i].copy(), Am, b[:, i].copy(),
+                                                      prob.cones(), prob.settings())
+            else:
+                self._solver.update(P=Pnz[:, i].copy(), q=q[:, i].copy(), A=Anz[:, i].copy(),
+                                    b=b[:, i].copy())
+            sol = self._solver.solve()
+            nat = str(sol.status).split(".")[-1]
+            native[i] = nat
+            status[i] = CLARABEL_STATUS.get(nat, "solver_error")
+            nit[i] = int(sol.iterations)
+            if status[i] in ("optimal", "optimal_inaccurate"):
+                xs[i] = np.asarray(sol.x, float)
+
+    def _maybe_nonunique(self, P, xs, ok) -> np.ndarray:
+        """As ``invstat.optimise._maybe_nonunique``, for every case (True: tie-break)."""
+        out = np.zeros(P.shape[1], bool)
+        cols = np.flatnonzero(ok)
+        nx = self.form.nx
+        Hall = np.asarray(self._map(self._hessian, cols.size)(xs[cols].T, P[:, cols]),
+                          float).reshape(nx, cols.size, nx)
+        for j, i in enumerate(cols):
+            H = Hall[:, j, :]
+            Hs = 0.5 * (H + H.T)
+            w, V = np.linalg.eigh(Hs)
+            scale = max(float(np.max(np.abs(w), initial=0.0)), 1e-300)
+            null = V[:, w <= 1e-9 * scale]
+            out[i] = bool(null.size and np.max(np.abs(null[self.force_index, :]),
+                                               initial=0.0) > 1e-6)
+        return out
+
+
+def _optimisation_batch(eq, crit) -> _OptimisationBatch | None:
+    """The batch path of an optimisation criterion on ``eq`` (cached), or None."""
+    try:
+        from .formulation import OptimisationCriterion, _cache_for
+    except ImportError:  # pragma: no cover - formulation layer absent
+        return None
+    if not isinstance(crit, OptimisationCriterion):
+        return None
+    cache = _cache_for(eq)
+    key = ("batch", *crit._cache_key())
+    hit = cache.get(key)
+    if hit is None:
+        form = crit.formulate(eq)
+        prob = crit.compiled(eq, form)
+        if getattr(prob, "solver_name", None) not in ("clarabel", "ipopt") or (
+                prob.solver_name == "clarabel"
+                and not all(hasattr(prob, a) for a in ("_fP", "_fq", "_fA", "_fb"))):
+            return None
+        hit = cache[key] = _OptimisationBatch(eq, crit, form, prob)
+    return hit
 
 
 def _loop_chunk(eq, crit, names, base, X, wrt) -> dict[str, Any]:

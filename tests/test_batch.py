@@ -190,3 +190,36 @@ def test_plan_key_needs_segment():
 def test_scheduler_errors(model):
     with pytest.raises(OptionError, match="local:N"):
         solve_batch(model, "spring", pd.DataFrame({"dtr": [1.0]}), scheduler="local:0")
+
+
+OPTIMISATION = ["min_force", "min_force_squared", "min_stress_cubed", "polynomial",
+                "min_max_activation", "min_energy", "min_joint_reaction"]
+
+
+@pytest.mark.parametrize("name", OPTIMISATION)
+def test_optimisation_batch_equals_one_at_a_time(model, name):
+    if name not in invstat.available_criteria():
+        pytest.skip(f"{name} not registered on this branch")
+    plans = _plans(np.random.default_rng(11), n=5, keys=("dtr", "drot", "pitch_left"))
+    forces, diag = solve_batch(model, name, plans, diagnostics=True)
+    assert diag.method.startswith("batch_")
+    for i, r in enumerate(_one_at_a_time(model, plans, name)):
+        np.testing.assert_allclose(forces.iloc[i].to_numpy(), r.x, rtol=RTOL,
+                                   atol=RTOL * np.max(np.abs(r.x)))
+        assert diag.table["status"].iloc[i] == r.status
+
+
+def test_optimisation_batch_reports_infeasible_cases(model):
+    if "min_force_squared" not in invstat.available_criteria():
+        pytest.skip("optimisation criteria not on this branch")
+    key = "loads.bite_right_first_molar.magnitude"
+    X = np.array([[439.29], [1e6], [300.0]])
+    forces, diag = solve_batch(model, "min_force_squared", X, keys=[key],
+                               options={"upper_bounds": True}, diagnostics=True)
+    assert diag.table["status"].tolist() == ["optimal", "infeasible", "optimal"]
+    assert np.isnan(forces.iloc[1]).all() and np.isfinite(forces.iloc[[0, 2]]).all().all()
+    assert "upper bounds" in diag.table["message"].iloc[1]
+    r = invstat.solve(model, "min_force_squared", params={key: 300.0},
+                      options={"upper_bounds": True})
+    np.testing.assert_allclose(forces.iloc[2].to_numpy(), r.x, rtol=RTOL,
+                               atol=RTOL * np.max(r.x))
