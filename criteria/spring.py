@@ -75,7 +75,7 @@ class Spring(Criterion):
         else:
             K = s.G @ (c[:, None] * s.G.T)
             z = -np.linalg.solve(K, s.h)  # q = N z
-            F = -c * (s.G.T @ z)
+            F = -c * (s.G.T @ z) + 0.0  # (+0.0 clears negative zeros)
         q = s.N @ z if eq.k else np.zeros(6)
         info = self._displacement_info(eq, p, q, F, c)
         warnings = list(info.pop("_warnings"))
@@ -150,12 +150,27 @@ class Spring(Criterion):
             x = ca.DM(a) + R @ ca.DM(xf - a)
             energy -= ca.dot(ca.DM(f), x - ca.DM(xf))
         phi0 = float(np.asarray(info["rotation_deg"]) @ e) * math.pi / 180.0
-        solver = ca.nlpsol("spring_finite", "ipopt", {"x": phi, "f": energy},
+        # scale the objective by the linear model's strain energy so that Ipopt's tolerances
+        # are relative (loads of a few mN and of MN converge alike)
+        e_scale = 0.5 * float(np.sum(F_lin**2 / s.stiffness))
+        if not e_scale > 0:  # no load moment: the unloaded position is the solution
+            return result_from_forces(
+                eq, p, np.zeros(eq.n_muscles), criterion=self.name, solver="closed_form",
+                solve_time=time.perf_counter() - t0, warnings=warnings,
+                message="no load moment about the hinge: zero rotation, zero forces",
+                info={**info, "finite": True, "finite_rotation_deg": 0.0,
+                      "max_relative_difference_from_linear": 0.0})
+        # and the variable by the linear rotation: phi = phi_scale * psi, psi ~ 1
+        phi_scale = max(abs(phi0), 1e-9)
+        psi = ca.SX.sym("psi")
+        obj = ca.substitute(energy / e_scale, phi, phi_scale * psi)
+        solver = ca.nlpsol("spring_finite", "ipopt", {"x": psi, "f": obj},
                            {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
                             "ipopt.tol": 1e-12, "ipopt.max_iter": 200})
-        sol = solver(x0=phi0, lbx=-math.pi / 2, ubx=math.pi / 2)
+        bound = (math.pi / 2) / phi_scale
+        sol = solver(x0=math.copysign(1.0, phi0), lbx=-bound, ubx=bound)
         stats = solver.stats()
-        ph = float(sol["x"])
+        ph = float(sol["x"]) * phi_scale
         if not stats["success"]:
             raise SolverError(f"finite-rotation spring: Ipopt did not converge "
                               f"({stats['return_status']}); the linear answer rotates "
@@ -204,7 +219,8 @@ class Spring(Criterion):
                      "dead load, reactions at the rotated geometry"),
             x=F, muscle_names=tuple(eq.model.muscles), reactions=support_R,
             support_names=tuple(names), load_vectors=s.load_forces,
-            load_names=tuple(eq.model.loads), fun=float(sol["f"]), nit=int(stats["iter_count"]),
+            load_names=tuple(eq.model.loads), fun=float(sol["f"]) * e_scale,
+            nit=int(stats["iter_count"]),
             solver="ipopt", solve_time=time.perf_counter() - t0, residual=res,
             indeterminate=eq.indeterminacy(), warnings=tuple(warnings),
             plan={k: float(p[i]) for i, k in enumerate(PLAN_KEYS)}, info=info)

@@ -488,6 +488,8 @@ class _Checker:
         n = float(np.linalg.norm(v))
         if n < tol.ZERO_DIRECTION:
             self.fail(table, key, "direction has zero length; give a non-zero vector")
+        if abs(n - 1.0) <= 4 * np.finfo(float).eps:  # already unit: keep it (exact round trip)
+            return tuple(float(x) for x in v)
         return tuple(float(x) / n for x in v)
 
 
