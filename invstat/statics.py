@@ -245,6 +245,10 @@ class Equilibrium:
         # minimum-norm reaction recovery: r = A_R^T (A_R A_R^T + N N^T)^-1 (projected residual)
         self._M = self.A_R @ self.A_R.T + self.N @ self.N.T
 
+        self._last = None
+        self._support_R = ca.Function(
+            "support_R", [self.p], [ca.vertcat(*[self.motions[s.segment][0]
+                                                 for s in m.supports.values()])])
         self._numeric = ca.Function(
             "statics", [self.p],
             [self.A_F, self.A_R, self.w, self.N, self.G, self.h, self.stiffness, self.pcsa,
@@ -284,15 +288,26 @@ class Equilibrium:
         return p
 
     def numeric(self, p: Sequence[float]) -> NumericStatics:
-        """Evaluate the statics at ``p`` (numpy arrays, see :class:`NumericStatics`)."""
-        out = [np.asarray(v, float) for v in self._numeric(np.asarray(p, float))]
+        """Evaluate the statics at ``p`` (numpy arrays, see :class:`NumericStatics`).
+
+        The last evaluation is cached (a solve asks for the same ``p`` several times).
+        """
+        p = np.asarray(p, float)
+        key = p.tobytes()
+        if self._last is not None and self._last[0] == key:
+            return self._last[1]
+        out = [np.asarray(v, float) for v in self._numeric(p)]
         A_F, A_R, w, N, G, h, c, pcsa, fmax, ell, ins, org, lf, lp, sp = out
-        return NumericStatics(A_F=A_F, A_R=A_R, w=w.ravel(), N=N.reshape(6, self.k),
-                              G=G.reshape(self.k, -1), h=h.reshape(self.k), stiffness=c.ravel(),
-                              pcsa=pcsa.ravel(), fmax=fmax.ravel(), line_length=ell.ravel(),
-                              insertion=ins.reshape(-1, 3), origin=org.reshape(-1, 3),
-                              load_forces=lf.reshape(-1, 3), load_points=lp.reshape(-1, 3),
-                              support_points=sp.reshape(-1, 3))
+        for a in out:
+            a.setflags(write=False)
+        ns = NumericStatics(A_F=A_F, A_R=A_R, w=w.ravel(), N=N.reshape(6, self.k),
+                            G=G.reshape(self.k, -1), h=h.reshape(self.k), stiffness=c.ravel(),
+                            pcsa=pcsa.ravel(), fmax=fmax.ravel(), line_length=ell.ravel(),
+                            insertion=ins.reshape(-1, 3), origin=org.reshape(-1, 3),
+                            load_forces=lf.reshape(-1, 3), load_points=lp.reshape(-1, 3),
+                            support_points=sp.reshape(-1, 3))
+        self._last = (key, ns)
+        return ns
 
     def reactions(self, F, p=None):
         """Minimum-norm reaction scalars balancing muscle forces ``F``.
@@ -322,8 +337,8 @@ class Equilibrium:
     def support_vectors(self, r: Sequence[float], p: Sequence[float]) -> dict[str, np.ndarray]:
         """Reaction force (3-vector, N, model frame) of each support from reaction scalars."""
         out = {name: np.zeros(3) for name in self.model.supports}
-        Rs = {name: np.asarray(ca.DM(ca.Function("R", [self.p], [self.motions[s.segment][0]])(p)))
-              for name, s in self.model.supports.items()}
+        allR = np.asarray(self._support_R(np.asarray(p, float)))
+        Rs = {name: allR[3 * i:3 * i + 3] for i, name in enumerate(self.model.supports)}
         for (name, j), rj in zip(self.support_columns, np.asarray(r, float), strict=True):
             d = Rs[name] @ np.asarray(self.model.supports[name].directions[j])
             out[name] = out[name] + rj * d
@@ -343,6 +358,11 @@ class Equilibrium:
 
     def indeterminacy(self) -> str | None:
         """A sentence on the statically indeterminate part of the reactions, or None."""
+        if not hasattr(self, "_indeterminacy"):
+            self._indeterminacy = self._describe_indeterminacy()
+        return self._indeterminacy
+
+    def _describe_indeterminacy(self) -> str | None:
         m = self.n_reactions
         if m <= self.rank:
             return None
