@@ -158,9 +158,13 @@ def segment_motions(model, plan_values, pivots: Mapping[str, object]):
 
 
 def apply_motion(motion, x):
-    """``pivot + R (x - pivot) + t`` for a point ``x`` (SX, DM or (3,) array)."""
+    """``pivot + R (x - pivot) + t`` for a point ``x`` (SX, DM or (3,) array).
+
+    Evaluated as ``x + (R - I)(x - pivot) + t`` so that a zero plan (``R = I`` exactly, ``t = 0``)
+    returns ``x`` bit for bit: the preoperative model is reproduced exactly.
+    """
     R, piv, t = motion
-    return piv + R @ (x - piv) + t
+    return x + (R - ca.DM.eye(3)) @ (x - piv) + t
 
 
 def transform_points(model, plan: Mapping[str, float] | None, segment: str,
@@ -186,7 +190,7 @@ def transform_points(model, plan: Mapping[str, float] | None, segment: str,
     R, piv, t = segment_motions(model, [values[k] for k in PLAN_KEYS], pivots)[segment]
     R, piv, t = (np.asarray(ca.DM(a), float) for a in (R, piv, t))
     pts = np.atleast_2d(np.asarray(points, float))
-    return (pts - piv.ravel()) @ R.T + piv.ravel() + t.ravel()
+    return pts + (pts - piv.ravel()) @ (R - np.eye(3)).T + t.ravel()
 
 
 __all__ += ["apply_motion", "plan_axes", "transform_points"]
