@@ -37,6 +37,7 @@ COMMANDS = {
     "model": "model",
     "criteria": "criteria",
     "calibrate": "calibrate",
+    "study": "study",
 }
 
 #: Result status -> exit code.
