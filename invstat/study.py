@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from . import tolerances as tol
 from .errors import InvstatError, PlanError
 from .model import Model, load_model
 from .plan import PLAN_KEYS, PLAN_SEGMENTS, validate_plan
@@ -76,8 +77,6 @@ ABBREVIATIONS: dict[str, str] = {
 }
 #: The paper's criterion for agreement of the superposition estimate: max error 1.2%.
 PAPER_MAX_ERROR_PCT = 1.2
-#: A state-0 force smaller than this fraction of the largest one has no percentage change.
-_ZERO_FORCE_RTOL = 1e-9
 _ROLE_SUFFIX = {"working": "w", "balancing": "b"}
 
 
@@ -354,7 +353,8 @@ def muscle_columns(model: Model) -> dict[str, str]:
 
 
 def percent_change(forces: np.ndarray, reference: np.ndarray) -> np.ndarray:
-    """``100 (F - F0) / F0`` (percent); NaN where the state-0 force is (numerically) zero.
+    """``100 (F - F0) / F0`` (percent); NaN where the state-0 force is (numerically) zero
+    (below ``tolerances.STUDY_ZERO_FORCE_RTOL`` times the largest state-0 force).
 
     Parameters
     ----------
@@ -363,7 +363,7 @@ def percent_change(forces: np.ndarray, reference: np.ndarray) -> np.ndarray:
     """
     ref = np.asarray(reference, float)
     scale = np.nanmax(np.abs(ref)) if ref.size and np.isfinite(ref).any() else 0.0
-    ok = np.abs(ref) > _ZERO_FORCE_RTOL * max(scale, 1e-300)
+    ok = np.abs(ref) > tol.STUDY_ZERO_FORCE_RTOL * max(scale, 1e-300)
     with np.errstate(divide="ignore", invalid="ignore"):
         out = 100.0 * (np.asarray(forces, float) - ref) / np.where(ok, ref, np.nan)
     return out
@@ -450,6 +450,16 @@ def superposition_estimate(cases: pd.DataFrame, forces: np.ndarray, plans: pd.Da
         nz = vals != 0.0
         est[nz] += spline(vals[nz]) - F0
     return est
+
+
+def _relative_error(estimate: np.ndarray, full: np.ndarray) -> np.ndarray:
+    """``100 (estimate - full) / full`` per row; NaN where the full force is (numerically)
+    zero, e.g. a muscle an optimisation criterion leaves unrecruited."""
+    out = np.full_like(np.asarray(full, float), np.nan)
+    for i, (e, f) in enumerate(zip(estimate, full, strict=True)):
+        if np.isfinite(f).any():
+            out[i] = percent_change(e[None, :], f)[0]
+    return out
 
 
 def _error_summary(errors: pd.DataFrame, kinds: pd.Series) -> pd.DataFrame:
@@ -693,8 +703,7 @@ def run_bsso(model: str | Path | Model = "default", criterion="spring", *,
     idx = [names.index(n) for n in columns]
     labels = list(columns.values())
     est = superposition_estimate(cases, F, combos, interpolation=interpolation)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        err = 100.0 * (est - full) / full
+    err = _relative_error(est, full)
     full_df = pd.DataFrame(full[:, idx], index=combos.index, columns=labels)
     est_df = pd.DataFrame(est[:, idx], index=combos.index, columns=labels)
     err_df = pd.DataFrame(err[:, idx], index=combos.index, columns=labels)
@@ -762,8 +771,10 @@ class CriterionComparison:
             for name, s in self.studies.items():
                 lines.append(f"  {name}: superposition max |error| "
                              + ", ".join(f"{g} {v:.3f} %" for g, v in s.max_error_pct.items())
-                             + (" (agrees with the paper)" if s.agrees_with_paper
-                                else " (does NOT agree with the paper's 1.2 %)"))
+                             + ("; the 10 seeded combinations agree with the paper's 1.2 %"
+                                if s.agrees_with_paper
+                                else "; the 10 seeded combinations do NOT agree with the "
+                                "paper's 1.2 %"))
         for name, why in self.skipped.items():
             lines.append(f"skipped {name}: {why}")
         return "\n".join(lines)

@@ -22,3 +22,6 @@ REFERENCE_LENGTH_MM = 100.0
 IMPLAUSIBLE_EXTENT_MM = 5.0
 #: Unit vectors in ``[frame]`` must be unit and orthogonal to this tolerance (after normalising).
 FRAME_ORTHOGONALITY = 1e-3
+#: BSSO study: a force below this fraction of the largest force of its state counts as zero
+#: (an unrecruited muscle), so it has no percentage change or relative error (NaN).
+STUDY_ZERO_FORCE_RTOL = 1e-6

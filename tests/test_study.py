@@ -267,6 +267,38 @@ class _Broken(invstat.Criterion):
                                      file="<test>", table="tendons", key="x")
 
 
+class _TopMuscle(invstat.Criterion):
+    """All of the moment on the muscle with the largest moment arm (min sum F on a hinge)."""
+
+    name = "test_top_muscle"
+    description = "test: one muscle carries the load"
+
+    def solve(self, eq, p):
+        s = eq.numeric(p)
+        j = int(np.argmax(s.G[0]))
+        F = np.zeros(eq.n_muscles)
+        F[j] = s.h[0] / s.G[0, j]
+        return invstat.result_from_forces(eq, p, F, criterion=self.name)
+
+
+def test_unrecruited_muscles_have_no_percentage(monkeypatch):
+    monkeypatch.setitem(registry._RUNTIME, _TopMuscle.name, _TopMuscle)
+    s = run_bsso(MODEL, "test_top_muscle", n_random=10, progress=False)
+    F0 = s.forces.loc["S0"]
+    top = F0.idxmax()
+    label = s.columns[top]
+    assert (F0.drop(top) == 0).all()
+    assert s.table3.drop(columns=label).isna().all().all()
+    assert s.table3[label].notna().all()
+    assert np.isfinite(s.error_summary["all_muscles"]).all()
+    e = s.error.to_numpy()
+    assert np.isfinite(e[~np.isnan(e)]).all()  # no inf from a zero full-solve force
+    # where the full solve recruits nobody but the top muscle, the others have no error
+    only_top = (s.full.drop(columns=label) == 0).all(axis=1)
+    assert only_top.any()
+    assert s.error.loc[only_top].drop(columns=label).isna().all().all()
+
+
 @pytest.fixture
 def registered(monkeypatch):
     monkeypatch.setitem(registry._RUNTIME, _MinSquares.name, _MinSquares)

@@ -1,0 +1,41 @@
+"""The BSSO example script and the documentation figure script run and write their files."""
+
+from __future__ import annotations
+
+import runpy
+import sys
+from pathlib import Path
+
+import pandas as pd
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _run(script: Path, argv: list[str], monkeypatch) -> int:
+    monkeypatch.setattr(sys, "argv", [str(script), *argv])
+    with pytest.raises(SystemExit) as exc:
+        runpy.run_path(str(script), run_name="__main__")
+    return exc.value.code
+
+
+def test_bsso_example(tmp_path, monkeypatch, capsys):
+    out = tmp_path / "bsso"
+    code = _run(ROOT / "examples" / "bsso_study.py",
+                ["--out", str(out), "--n-random", "10", "--all-criteria"], monkeypatch)
+    assert code == 0
+    text = capsys.readouterr().out
+    assert "Table 3 layout" in text and "P1" in text and "criterion comparison" in text
+    for name in ("table3.csv", "sweep.png", "superposition.png", "superposition.csv"):
+        assert (out / name).stat().st_size > 0
+    assert (out / "all_criteria" / "criteria" / "spread.csv").exists()
+    t = pd.read_csv(out / "table3.csv", index_col=[0, 1])
+    assert t.loc[("dtr", 10.0), "SMw"] == pytest.approx(17.87, abs=0.01)
+
+
+def test_conventions_figure(tmp_path, monkeypatch, capsys):
+    code = _run(ROOT / "docs" / "make_figures.py", ["--out", str(tmp_path)], monkeypatch)
+    assert code == 0
+    png = tmp_path / "plan_conventions.png"
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    assert str(png) in capsys.readouterr().out
