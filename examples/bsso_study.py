@@ -14,6 +14,7 @@ criterion plus ``criteria/spread.csv`` and ``criteria/comparison.png``. The whol
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 
 import invstat
@@ -24,7 +25,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description="the paper's BSSO study")
     ap.add_argument("--model", default="default", help="model file or bundled name")
     ap.add_argument("--criterion", default="spring")
-    ap.add_argument("--out", default="bsso_out", help="output folder")
+    ap.add_argument("--out", default=os.environ.get("INVSTAT_EXAMPLE_OUT", "bsso_out"),
+                    help="output folder (default: $INVSTAT_EXAMPLE_OUT or ./bsso_out)")
     ap.add_argument("--n-random", type=int, default=100,
                     help="random combinations for the error distribution (paper-scale: 1000)")
     ap.add_argument("--all-criteria", action="store_true",
