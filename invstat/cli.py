@@ -38,6 +38,7 @@ COMMANDS = {
     "criteria": "criteria",
     "calibrate": "calibrate",
     "sweep": "sweep",
+    "study": "study",
 }
 
 #: Result status -> exit code.

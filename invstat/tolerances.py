@@ -27,3 +27,6 @@ FACE_RTOL = 1e-9
 #: A force range over the optimal set wider than this (relative to the largest force) makes
 #: the optimum non-unique.
 NONUNIQUE_RTOL = 1e-6
+#: BSSO study: a force below this fraction of the largest force of its state counts as zero
+#: (an unrecruited muscle), so it has no percentage change or relative error (NaN).
+STUDY_ZERO_FORCE_RTOL = 1e-6
