@@ -148,7 +148,12 @@ def _case_table(plans, keys: Sequence[str] | None, eq: Equilibrium,
     if len(set(names)) != len(names):
         dup = sorted({n for n in names if names.count(n) > 1})
         raise PlanError(f"plan column(s) {dup} appear more than once")
-    eq.validate_params(names)  # unknown names, missing segments/pivots -> PlanError
+    # unknown names, missing segments/pivots -> PlanError; as for one plan, a plan key whose
+    # segment or pivot the model lacks may still be given as all zeros
+    for nm in names:
+        eq.index(nm)
+    eq.validate_params([nm for j, nm in enumerate(names)
+                        if nm not in PLAN_KEYS or np.any(values[:, j] != 0.0)])
     bad = ~np.isfinite(values)
     if bad.any():
         i, j = map(int, np.argwhere(bad)[0])
@@ -324,12 +329,22 @@ def _solve_chunk(eq: Equilibrium, crit: Criterion, names, base, X, wrt, jit, thr
                 full[:, j] = base[eq.index(nm)]
             X = full
         out = comp(X, threads)
+        out["message"] = None
         if diagnostics:
-            out["status"] = _status_of_residual(out["forces"], out["residual"])
+            out["status"] = st = _status_of_residual(out["forces"], out["residual"])
+            bad = np.flatnonzero(st != _STATUS_CODES["optimal"])
+            if bad.size:
+                msgs = np.full(X.shape[0], "", dtype=object)
+                for i in bad:
+                    msgs[i] = (f"the equilibrium residual {out['residual'][i]:.2e} (relative to "
+                               f"the load) exceeds the tolerance {tol.EQUILIBRIUM_RTOL:.0e}"
+                               if st[i] == _STATUS_CODES["optimal_inaccurate"] else
+                               "non-finite forces: the closed form is singular here (the plan "
+                               "or parameters make the model a mechanism?)")
+                out["message"] = list(msgs)
         else:
             out["status"] = out["residual"] = None
         out["nit"] = np.zeros(X.shape[0], np.int32)
-        out["message"] = None
         out["compiled"] = "jit" if comp.jit else "casadi_vm"
         return out
     if not wrt:
@@ -448,7 +463,7 @@ class _OptimisationBatch:
                     residual[i] = np.nan
                     out_status[i] = _STATUS_CODES["infeasible" if exc.exit_code == 4
                                                   else "solver_error"]
-                    messages[i] = " ".join(str(exc).split())
+                    messages[i] = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
                     continue
             F[i] = res.x
             residual[i] = res.residual
@@ -552,11 +567,11 @@ def _loop_chunk(eq, crit, names, base, X, wrt) -> dict[str, Any]:
                 res = crit.solve(eq, p)
         except MechanismError as exc:
             status[i] = _STATUS_CODES["infeasible"]
-            messages.append(" ".join(str(exc).split()))
+            messages.append(f"{type(exc).__name__}: {' '.join(str(exc).split())}")
             continue
         except InvstatError as exc:
             status[i] = _STATUS_CODES["infeasible" if exc.exit_code == 4 else "solver_error"]
-            messages.append(" ".join(str(exc).split()))
+            messages.append(f"{type(exc).__name__}: {' '.join(str(exc).split())}")
             continue
         F[i] = res.x
         status[i] = _STATUS_CODES[res.status]

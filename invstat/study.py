@@ -265,26 +265,26 @@ def _solve_plans(model: Model, criterion, plans: pd.DataFrame, *,
     (N, n_muscles) float, N
         Muscle forces in ``model.muscles`` order; a row of NaN where the solve failed.
     """
-    from .api import solve
+    from .batch import solve_batch
 
     cols = [k for k in plans.columns if k in PLAN_KEYS]
-    out = np.full((len(plans), len(model.muscles)), np.nan)
-    for i, (label, row) in enumerate(plans[cols].iterrows()):
-        plan = {k: float(v) for k, v in row.items() if v != 0.0}
-        try:
-            res = solve(model, criterion, plan=plan, options=options)
-        except PlanError:
-            raise
-        except InvstatError as exc:
-            if notes is not None:
-                notes.items.append(f"{label}: {type(exc).__name__}: {' '.join(str(exc).split())}")
-        else:
-            if res.status in ("optimal", "optimal_inaccurate"):
-                out[i] = res.x
-            if res.status != "optimal" and notes is not None:
-                notes.items.append(f"{label}: {res.status}: {' '.join(res.message.split())}")
+    done = [0]
+
+    def progress(n_done: int) -> None:
         if advance is not None:
-            advance(1)
+            advance(n_done - done[0])
+        done[0] = n_done
+
+    # the batch path (invstat.batch): equal to one-at-a-time solves, one call for the sweep
+    forces, diag = solve_batch(model, criterion, plans[cols], options=options,
+                               diagnostics=True, progress=progress)
+    out = forces.to_numpy(dtype=float, copy=True)
+    status = diag.table["status"].to_numpy()
+    out[~np.isin(status, ("optimal", "optimal_inaccurate"))] = np.nan
+    if notes is not None:
+        for label, st, msg in zip(plans.index, status, diag.table["message"], strict=True):
+            if st != "optimal":
+                notes.items.append(f"{label}: {st}: {' '.join(str(msg).split())}")
     return out
 
 
