@@ -56,7 +56,7 @@ LOOP_CHUNK = 200
 #: ``jit=None`` compiles only when a run has at least this many cases (compiling costs ~0.5 s).
 JIT_MIN_CASES = 20_000
 #: Flags given to the C compiler for JIT.
-JIT_FLAGS = ("-O2",)
+JIT_FLAGS = ("-O3", "-march=native")
 
 #: Ipopt options of the batch path's warm-started solver (on top of the backend's own).
 IPOPT_WARM_START = {"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6,
@@ -411,12 +411,25 @@ class _OptimisationBatch:
             # the same formulation, one nlpsol for the whole batch, warm-started from the
             # previous case (x and multipliers); small initial barrier for a near start
             self._ipopt = IpoptBackend().compile(form, **IPOPT_WARM_START)
+        self._stage2 = None
+        if self.tie_break:
+            from .backends import get_backend
+            from .optimise import _face
+
+            # the minimum-norm second stage of invstat.optimise._tie_break (same formulation)
+            extra, blocks = _face(form)
+            Fx = form.x[form.force_index]
+            stage2 = form.with_blocks(*blocks, objective=ca.sumsqr(Fx),
+                                      p=ca.vertcat(form.p, extra))
+            self._stage2 = _ClarabelRunner(get_backend("clarabel").compile(stage2), fresh=True)
         if self.kind == "clarabel":
-            Pe = prob._fP(p)
-            Ae = prob._fA(p)
-            self._data = ca.Function("data", [p], [ca.vertcat(*Pe.nonzeros()), prob._fq(p),
-                                                    ca.vertcat(*Ae.nonzeros()), prob._fb(p)])
-            self._solver = None
+            # with a tie-break, the first-stage point matters: fresh solvers (see the runner)
+            self._first = _ClarabelRunner(prob, fresh=self.tie_break and self._may_tie())
+
+    def _may_tie(self) -> bool:
+        """Whether the objective's Hessian can have a null direction with a force part."""
+        return self.form.objective_class == "linear" or self.form.reaction_index is not None \
+            or self.crit.uses_reactions()
 
     def _map(self, f, c):
         return f.map(c) if c > 1 else f
@@ -428,18 +441,25 @@ class _OptimisationBatch:
         status = np.empty(c, object)
         native = [""] * c
         nit = np.zeros(c, np.int32)
+        fun = np.full(c, np.nan)
         if self.kind == "clarabel":
-            self._clarabel(P, xs, status, native, nit)
+            xs, status, native, nit, fun = self._first.run(P)
         else:
             self._ipopt._last = None  # each chunk starts cold: results independent of chunking
             for i in range(c):
                 sol = self._ipopt.solve(P[:, i], warm_start=True)
                 xs[i], status[i], native[i], nit[i] = sol.x, sol.status, sol.native_status, \
                     sol.nit
+        ok = status == "optimal"
+        tied = np.zeros(c, bool)
+        failed2 = np.zeros(c, bool)
+        if self.tie_break and ok.any():
+            tied = ok & self._maybe_nonunique(P, xs, ok)
+            if tied.any():
+                failed2 = self._second_stage(P, xs, fun, tied)
         F = xs[:, self.force_index].copy()
         small = tol.FACE_RTOL * np.maximum(np.max(np.abs(F), axis=1, initial=0.0), 1.0)
         F[(F < 0) & (F > -small[:, None])] = 0.0
-        ok = status == "optimal"
         residual = np.full(c, np.nan)
         if ok.any():
             cols = np.flatnonzero(ok)
@@ -447,11 +467,13 @@ class _OptimisationBatch:
             if self.reaction_index is not None:
                 args.append(xs[cols][:, self.reaction_index].T)
             residual[cols] = np.asarray(self._map(self._residual, cols.size)(*args)).ravel()
-        fallback = ~ok | ~(residual <= tol.EQUILIBRIUM_RTOL)
-        if self.tie_break and ok.any():
-            fallback |= self._maybe_nonunique(P, xs, ok)
+        fallback = ~ok | ~(residual <= tol.EQUILIBRIUM_RTOL) | failed2
         cls = self.form.objective_class
         messages = [f"optimal ({cls} objective, {self.kind})"] * c
+        for i in np.flatnonzero(tied):
+            messages[i] += ("; the optimum may not be unique in the muscle forces: the "
+                            "minimum-norm forces among the optimal ones are reported "
+                            "(tie_break=\"min_norm\"; invstat.solve gives the force ranges)")
         out_status = np.full(c, _STATUS_CODES["optimal"], np.int8)
         for i in np.flatnonzero(fallback):
             with warnings.catch_warnings():
@@ -474,37 +496,25 @@ class _OptimisationBatch:
                 "message": messages, "compiled": f"batch_{self.kind}",
                 "fallback": int(fallback.sum())}
 
-    def _clarabel(self, P, xs, status, native, nit) -> None:
-        import clarabel
-
-        from .backends import CLARABEL_STATUS
-
-        prob, c = self.prob, P.shape[1]
-        Pnz, q, Anz, b = (np.asarray(v, float) for v in self._data.map(c)(P)) if c > 1 else \
-            (np.asarray(v, float).reshape(-1, 1) for v in self._data(P[:, 0]))
-        spP, spA = prob._spP, prob._spA
-        for i in range(c):
-            if self._solver is None:
-                import scipy.sparse
-
-                Pm = scipy.sparse.csc_matrix((Pnz[:, i], np.asarray(spP.row()),
-                                              np.asarray(spP.colind())),
-                                             shape=(spP.size1(), spP.size2()))
-                Am = scipy.sparse.csc_matrix((Anz[:, i], np.asarray(spA.row()),
-                                              np.asarray(spA.colind())),
-                                             shape=(spA.size1(), spA.size2()))
-                self._solver = clarabel.DefaultSolver(Pm, q[:, i].copy(), Am, b[:, i].copy(),
-                                                      prob.cones(), prob.settings())
-            else:
-                self._solver.update(P=Pnz[:, i].copy(), q=q[:, i].copy(), A=Anz[:, i].copy(),
-                                    b=b[:, i].copy())
-            sol = self._solver.solve()
-            nat = str(sol.status).split(".")[-1]
-            native[i] = nat
-            status[i] = CLARABEL_STATUS.get(nat, "solver_error")
-            nit[i] = int(sol.iterations)
-            if status[i] in ("optimal", "optimal_inaccurate"):
-                xs[i] = np.asarray(sol.x, float)
+    def _second_stage(self, P, xs, fun, tied) -> np.ndarray:
+        """Replace ``xs`` of the ``tied`` cases by the minimum-norm optimum (in place);
+        return the cases whose second stage failed."""
+        cols = np.flatnonzero(tied)
+        nx = self.form.nx
+        H = np.asarray(self._map(self._hessian, cols.size)(xs[cols].T, P[:, cols]),
+                       float).reshape(nx, cols.size, nx)
+        Q = np.empty((P.shape[0] + nx + 2, cols.size))
+        for j, i in enumerate(cols):  # as invstat.optimise._face_parameters
+            Px = H[:, j, :] @ xs[i]
+            eps_f = tol.FACE_RTOL * (1.0 + abs(fun[i]))
+            eps_P = tol.FACE_RTOL * (1.0 + float(np.max(np.abs(Px), initial=0.0)))
+            Q[:, j] = np.concatenate([P[:, i], xs[i], [eps_f, eps_P]])
+        x2, st2, _, _, _ = self._stage2.run(np.asfortranarray(Q))
+        failed = np.zeros(P.shape[1], bool)
+        good = np.isin(st2, ("optimal", "optimal_inaccurate"))
+        xs[cols[good]] = x2[good]
+        failed[cols[~good]] = True
+        return failed
 
     def _maybe_nonunique(self, P, xs, ok) -> np.ndarray:
         """As ``invstat.optimise._maybe_nonunique``, for every case (True: tie-break)."""
@@ -522,6 +532,77 @@ class _OptimisationBatch:
             out[i] = bool(null.size and np.max(np.abs(null[self.force_index, :]),
                                                initial=0.0) > 1e-6)
         return out
+
+
+class _ClarabelRunner:
+    """One compiled Clarabel problem solved for many parameter vectors.
+
+    The data of all cases come from one mapped call of the problem's own data functions
+    (fixed sparsity); one Clarabel solver is built on the first case and then only given the
+    new data (``solver.update``). With ``fresh=True`` a new solver is built for every case from
+    the cached sparse structure: bitwise the one-at-a-time solve, which matters where the
+    optimum is not unique (the point found on the optimal face then defines the tie-break).
+    """
+
+    def __init__(self, prob, *, fresh: bool = False):
+        import casadi as ca
+
+        self.prob = prob
+        self.fresh = fresh
+        p = ca.SX.sym("p", prob._fP.size1_in(0))
+        Pe, Ae = prob._fP(p), prob._fA(p)
+        self._data = ca.Function("data", [p], [ca.vertcat(*Pe.nonzeros()), prob._fq(p),
+                                               ca.vertcat(*Ae.nonzeros()), prob._fb(p),
+                                               prob._fc(p)])
+        spP, spA = prob._spP, prob._spA
+        rows, cols = spP.get_triplet()
+        self._P_ij = (np.asarray(rows, dtype=np.intp), np.asarray(cols, dtype=np.intp))
+        self._spP, self._spA = spP, spA
+        self._solver = None
+
+    def run(self, P: np.ndarray):
+        """Solve at every column of ``P``: (x, status, native status, iterations, objective)."""
+        import clarabel
+        import scipy.sparse
+
+        from .backends import CLARABEL_STATUS
+
+        prob, c = self.prob, P.shape[1]
+        nx = prob.form.nx
+        outs = self._data.map(c)(P) if c > 1 else self._data(P[:, 0])
+        Pnz, q, Anz, b, cc = (np.asarray(v, float).reshape(-1, c) for v in outs)
+        xs = np.full((c, nx), np.nan)
+        status = np.empty(c, object)
+        native = [""] * c
+        nit = np.zeros(c, np.int32)
+        fun = np.full(c, np.nan)
+        spP, spA = self._spP, self._spA
+        for i in range(c):
+            if self._solver is None or self.fresh:
+                Pm = scipy.sparse.csc_matrix((Pnz[:, i], np.asarray(spP.row()),
+                                              np.asarray(spP.colind())),
+                                             shape=(spP.size1(), spP.size2()))
+                Am = scipy.sparse.csc_matrix((Anz[:, i], np.asarray(spA.row()),
+                                              np.asarray(spA.colind())),
+                                             shape=(spA.size1(), spA.size2()))
+                self._solver = clarabel.DefaultSolver(Pm, q[:, i].copy(), Am, b[:, i].copy(),
+                                                      prob.cones(), prob.settings())
+            else:
+                self._solver.update(P=Pnz[:, i].copy(), q=q[:, i].copy(), A=Anz[:, i].copy(),
+                                    b=b[:, i].copy())
+            sol = self._solver.solve()
+            nat = str(sol.status).split(".")[-1]
+            native[i] = nat
+            status[i] = CLARABEL_STATUS.get(nat, "solver_error")
+            nit[i] = int(sol.iterations)
+            if status[i] in ("optimal", "optimal_inaccurate"):
+                x = np.asarray(sol.x, float)
+                xs[i] = x
+                Pd = np.zeros((nx, nx))
+                Pd[self._P_ij] = Pnz[:, i]
+                Pf = Pd + Pd.T - np.diag(np.diag(Pd))
+                fun[i] = float(0.5 * x @ (Pf @ x) + q[:, i] @ x + cc[0, i])
+        return xs, status, native, nit, fun
 
 
 def _optimisation_batch(eq, crit) -> _OptimisationBatch | None:

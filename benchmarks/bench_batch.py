@@ -1,0 +1,386 @@
+"""Batch-solve benchmarks: cases per second and peak memory, with naive baselines as ratios.
+
+Run from the repository root (not part of the test suite)::
+
+    python benchmarks/bench_batch.py                 # full run (~2-4 min on 2 cores)
+    python benchmarks/bench_batch.py --quick         # smaller N, for a smoke test
+    python benchmarks/bench_batch.py --json out.json
+
+Every measurement runs in its own fresh Python process (so its peak resident memory is its own,
+read with ``os.wait4``); batch and baseline of a row run one after the other in the same
+invocation, and the table reports their ratio. The machine is shared and noisy: compare ratios
+of one run, not absolute figures across runs.
+
+Rows
+----
+spring            ``iter_batches`` on a dtr x drot grid (JIT closed form, threads), forces only;
+                  baseline: per case, numeric statics and ``numpy.linalg.solve`` of the FULL
+                  spring system (displacement q, forces F, independent reactions r).
+spring+jacobian   the same with dF/dp for all 8 plan keys; baseline: the full-system solve
+                  with central finite differences (17 solves per case).
+sweep-1M          ``invstat sweep`` of 1,002,501 cases to Parquet (wall time and peak RSS of the
+                  whole command).
+<conic name>      ``solve_batch`` of a criterion solved by Clarabel; baseline: a per-case
+                  Python loop that rebuilds and solves the cvxpy problem (Clarabel).
+<ipopt name>      the same for criteria solved by Ipopt (cvxpy baseline with power cones).
+study             ``run_bsso`` (81 + 10 cases) under all 8 criteria, plus the spring Jacobian
+                  of the sweep; baseline: the same cases solved one at a time with
+                  ``invstat.solve``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import subprocess
+import sys
+import tempfile
+import time
+
+import numpy as np
+
+CONIC = ["min_force", "min_force_squared", "polynomial", "min_max_activation", "min_energy",
+         "min_joint_reaction"]
+IPOPT = [("min_stress_cubed", {}), ("polynomial", {"p": 3})]
+ALL_CRITERIA = ["spring", "min_force", "min_force_squared", "min_stress_cubed", "polynomial",
+                "min_max_activation", "min_energy", "min_joint_reaction"]
+
+
+# -- the measurements (each runs in a child process) --------------------------------------------
+def _grid(n):
+    side = int(np.sqrt(n))
+    a, b = np.meshgrid(np.linspace(-10, 10, side), np.linspace(-5, 5, max(n // side, 1)),
+                       indexing="ij")
+    return np.column_stack([a.ravel(), b.ravel()])
+
+
+def m_spring(n, jac=False):
+    import invstat
+    from invstat.batch import iter_batches
+
+    model = invstat.load_model("default")
+    X = _grid(n)
+    wrt = list(invstat.PLAN_KEYS) if jac else None
+    t0 = time.perf_counter()
+    for _ in iter_batches(model, "spring", X[:1000], keys=["dtr", "drot"], wrt=wrt, jit=True,
+                          diagnostics=False):
+        pass
+    compile_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    done = 0
+    for _, out in iter_batches(model, "spring", X, keys=["dtr", "drot"], wrt=wrt, jit=True,
+                               diagnostics=False):
+        done += out["forces"].shape[0]
+    dt = time.perf_counter() - t0
+    t1 = time.perf_counter()
+    if jac:
+        invstat.jacobian_batch(model, "spring", X, keys=["dtr", "drot"], wrt=wrt, jit=True)
+    else:
+        invstat.solve_batch(model, "spring", X, keys=["dtr", "drot"], jit=True)
+    df_dt = time.perf_counter() - t1
+    return {"cases": done, "seconds": dt, "compile_s": compile_s,
+            "dataframe_cases_per_s": done / df_dt}
+
+
+def _full_spring(s, ind):
+    """Naive: the full linear spring system, one dense numpy solve."""
+    n = s.A_F.shape[1]
+    AR = s.A_R[:, ind]
+    m = AR.shape[1]
+    K = np.zeros((6 + n + m, 6 + n + m))
+    rhs = np.zeros(6 + n + m)
+    # F_i + c_i a_i^T q = 0  (tension = stiffness * elongation, elongation = -a^T q)
+    K[:n, :6] = s.stiffness[:, None] * s.A_F.T
+    K[:n, 6:6 + n] = np.eye(n)
+    # A_F F + A_R r = -w
+    K[n:n + 6, 6:6 + n] = s.A_F
+    K[n:n + 6, 6 + n:] = AR
+    rhs[n:n + 6] = -s.w
+    # A_R^T q = 0 (the supports do not move)
+    K[n + 6:, :6] = AR.T
+    x = np.linalg.solve(K, rhs)
+    return x[6:6 + n]
+
+
+def m_spring_naive(n, jac=False):
+    import invstat
+
+    model = invstat.load_model("default")
+    eq = invstat.equilibrium(model)
+    ind = eq.independent_columns
+    X = _grid(4 * n)[:: 4][:n] if n > 10 else _grid(n)
+    keys = list(invstat.PLAN_KEYS)
+    h = 1e-4
+    t0 = time.perf_counter()
+    F = None
+    for x in X:
+        p = eq.parameter_vector({"dtr": float(x[0]), "drot": float(x[1])})
+        F = _full_spring(eq.numeric(p), ind)
+        if jac:
+            for k in range(len(keys)):
+                pu, pd_ = p.copy(), p.copy()
+                pu[k] += h
+                pd_[k] -= h
+                _ = (_full_spring(eq.numeric(pu), ind) - _full_spring(eq.numeric(pd_), ind)) / (
+                    2 * h)
+    dt = time.perf_counter() - t0
+    ref = invstat.solve(model, "spring", plan={"dtr": float(X[-1, 0]), "drot": float(X[-1, 1])})
+    return {"cases": len(X), "seconds": dt,
+            "check_max_rel_diff": float(np.max(np.abs(F - ref.x)) / np.max(np.abs(ref.x)))}
+
+
+def m_sweep_1m(_n):
+    out = os.path.join(tempfile.mkdtemp(), "sweep.parquet")
+    exe = os.path.join(os.path.dirname(sys.executable), "invstat")
+    t0 = time.perf_counter()
+    subprocess.run([exe, "sweep", "default", "--grid", "dtr=-10:10:0.01", "--grid",
+                    "drot=-5:5:0.02", "--out", out, "--no-progress"], check=True,
+                   stdout=subprocess.DEVNULL)
+    dt = time.perf_counter() - t0
+    size = os.path.getsize(out)
+    os.remove(out)
+    return {"cases": 2001 * 501, "seconds": dt, "file_mb": size / 2**20}
+
+
+def m_criterion(n, name, options=None):
+    import invstat
+
+    model = invstat.load_model("default")
+    X = _grid(n)
+    kw = {"options": options or None}
+    invstat.solve_batch(model, name, X[:2], keys=["dtr", "drot"], **kw)  # build once
+    t0 = time.perf_counter()
+    _, d = invstat.solve_batch(model, name, X, keys=["dtr", "drot"], diagnostics=True, **kw)
+    dt = time.perf_counter() - t0
+    return {"cases": len(X), "seconds": dt, "method": d.method,
+            "optimal": int((d.table["status"] == "optimal").sum())}
+
+
+def _cvxpy_case(eq, p, name, options):
+    import cvxpy as cp
+
+    s = eq.numeric(p)
+    n, m = s.A_F.shape[1], s.A_R.shape[1]
+    F = cp.Variable(n)
+    r = cp.Variable(m)
+    cons = [s.A_F @ F + s.A_R @ r == -s.w, F >= 0]
+    if name == "min_force":
+        obj = cp.sum(F)
+    elif name == "min_force_squared":
+        obj = cp.sum_squares(F)
+    elif name == "polynomial" and options.get("p", 2) == 2:
+        obj = cp.sum_squares(cp.multiply(1 / s.fmax, F))
+    elif name == "polynomial":
+        obj = cp.sum(cp.power(cp.multiply(1 / s.fmax, F), options["p"]))
+    elif name == "min_stress_cubed":
+        obj = cp.sum(cp.power(cp.multiply(1 / s.pcsa, F), 3))
+    elif name == "min_max_activation":
+        obj = cp.max(cp.multiply(1 / s.fmax, F))
+    elif name == "min_energy":
+        obj = cp.sum(cp.multiply(1 / (2 * s.stiffness), cp.square(F)))
+    elif name == "min_joint_reaction":
+        # reaction scalars -> support vectors, sum of squared reaction vectors
+        vecs = {}
+        for j, (sup, d) in enumerate(eq.support_columns):
+            dvec = np.asarray(eq.model.supports[sup].directions[d], float)
+            vecs.setdefault(sup, []).append((j, dvec))
+        obj = 0
+        for items in vecs.values():
+            M = np.zeros((3, m))
+            for j, dvec in items:
+                M[:, j] = dvec
+            obj = obj + cp.sum_squares(M @ r)
+    else:  # pragma: no cover
+        raise ValueError(name)
+    prob = cp.Problem(cp.Minimize(obj), cons)
+    prob.solve(solver=cp.CLARABEL)
+    return F.value
+
+
+def m_cvxpy(n, name, options=None):
+    import invstat
+
+    model = invstat.load_model("default")
+    eq = invstat.equilibrium(model)
+    X = _grid(n)
+    t0 = time.perf_counter()
+    for x in X:
+        F = _cvxpy_case(eq, eq.parameter_vector({"dtr": float(x[0]), "drot": float(x[1])}),
+                        name, options or {})
+    dt = time.perf_counter() - t0
+    ref = invstat.solve(model, name, plan={"dtr": float(X[-1, 0]), "drot": float(X[-1, 1])},
+                        options=options)
+    return {"cases": len(X), "seconds": dt,
+            "check_max_rel_diff": float(np.max(np.abs(F - ref.x)) / np.max(np.abs(ref.x)))}
+
+
+def m_study(_n):
+    import invstat
+    from invstat.study import run_bsso, single_displacements
+
+    model = invstat.load_model("default")
+    run_bsso(model, "spring", progress=False)  # imports and first builds
+    t0 = time.perf_counter()
+    cases = 0
+    for name in ALL_CRITERIA:
+        s = run_bsso(model, name, progress=False)
+        cases += len(s.cases) + len(s.combinations)
+    plans = single_displacements()
+    invstat.jacobian_batch(model, "spring", plans[[c for c in plans.columns
+                                                   if c in invstat.PLAN_KEYS]])
+    dt = time.perf_counter() - t0
+    return {"cases": cases, "seconds": dt}
+
+
+def m_study_naive(_n):
+    import invstat
+    from invstat.study import seeded_combinations, single_displacements
+
+    model = invstat.load_model("default")
+    plans = single_displacements()
+    combos = seeded_combinations()
+    keys = [c for c in plans.columns if c in invstat.PLAN_KEYS]
+    rows = [dict(r) for _, r in plans[keys].iterrows()]
+    rows += [dict(r) for _, r in combos[[c for c in combos.columns
+                                         if c in invstat.PLAN_KEYS]].iterrows()]
+    invstat.solve(model, "spring")
+    t0 = time.perf_counter()
+    for name in ALL_CRITERIA:
+        for r in rows:
+            invstat.solve(model, name, plan={k: float(v) for k, v in r.items()})
+    dt = time.perf_counter() - t0
+    return {"cases": len(rows) * len(ALL_CRITERIA), "seconds": dt}
+
+
+MEASURES = {"spring": m_spring, "spring_naive": m_spring_naive, "sweep_1m": m_sweep_1m,
+            "criterion": m_criterion, "cvxpy": m_cvxpy, "study": m_study,
+            "study_naive": m_study_naive}
+
+
+# -- the driver -----------------------------------------------------------------------------------
+def _child(spec: dict) -> dict:
+    """Run one measurement in a fresh interpreter; add its peak RSS (MiB)."""
+    proc = subprocess.Popen([sys.executable, __file__, "--child", json.dumps(spec)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    out, err = proc.stdout, proc.stderr
+    _, status, usage = os.wait4(proc.pid, 0)
+    text, errtext = out.read(), err.read()
+    if status != 0:
+        raise RuntimeError(f"benchmark {spec} failed:\n{errtext}")
+    res = json.loads(text.strip().splitlines()[-1])
+    res["peak_rss_mib"] = usage.ru_maxrss / 1024.0  # Linux: KiB
+    res["cases_per_s"] = res["cases"] / res["seconds"]
+    return res
+
+
+def machine() -> str:
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    try:
+        load = os.getloadavg()[0]
+    except OSError:
+        load = float("nan")
+    import casadi
+
+    return (f"{cpu}, {os.cpu_count()} logical cores, Linux {platform.release()}, Python "
+            f"{platform.python_version()}, CasADi {casadi.__version__}; load average at start "
+            f"{load:.2f}")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--quick", action="store_true", help="small N (smoke test)")
+    ap.add_argument("--json", metavar="FILE", help="also write the rows as JSON")
+    ap.add_argument("--only", metavar="ROWS", help="comma-separated row names")
+    ap.add_argument("--child", help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.child:
+        spec = json.loads(args.child)
+        fn = MEASURES[spec.pop("measure")]
+        print(json.dumps(fn(**spec)))
+        return 0
+
+    q = args.quick
+    rows_spec = [
+        ("spring", {"measure": "spring", "n": 100_000 if q else 1_000_000},
+         {"measure": "spring_naive", "n": 300 if q else 3000}),
+        ("spring+jacobian", {"measure": "spring", "n": 30_000 if q else 300_000, "jac": True},
+         {"measure": "spring_naive", "n": 30 if q else 300, "jac": True}),
+        ("sweep-1M", {"measure": "sweep_1m", "_n": 0}, None),
+    ]
+    for name in CONIC:
+        slow = name in ("min_force", "min_max_activation", "min_joint_reaction")
+        n = (40 if slow else 200) if q else (150 if slow else 2000)
+        rows_spec.append((name, {"measure": "criterion", "n": n, "name": name},
+                          {"measure": "cvxpy", "n": 20 if q else 100, "name": name}))
+    for name, opts in IPOPT:
+        label = name + ("(p=3)" if opts else "")
+        rows_spec.append((label, {"measure": "criterion", "n": 60 if q else 500, "name": name,
+                                  "options": opts},
+                          {"measure": "cvxpy", "n": 20 if q else 100, "name": name,
+                           "options": opts}))
+    rows_spec.append(("study", {"measure": "study", "_n": 0},
+                      {"measure": "study_naive", "_n": 0}))
+    if args.only:
+        keep = set(args.only.split(","))
+        rows_spec = [r for r in rows_spec if r[0] in keep]
+    if q:
+        rows_spec = [r for r in rows_spec if r[0] != "sweep-1M"]
+
+    desc = machine()
+    print(f"machine: {desc}")
+    rows = []
+    for label, batch, base in rows_spec:
+        b = _child(batch)
+        n = _child(base) if base else None
+        row = {"row": label, "batch": b, "baseline": n,
+               "speedup": (b["cases_per_s"] / n["cases_per_s"]) if n else None}
+        rows.append(row)
+        print(f"  {label:22s} {b['cases_per_s']:>12,.0f} cases/s  peak {b['peak_rss_mib']:6.0f} "
+              f"MiB" + (f"  baseline {n['cases_per_s']:>9,.1f} cases/s  x{row['speedup']:,.0f}"
+                        if n else ""), flush=True)
+
+    from rich.console import Console
+    from rich.table import Table
+
+    t = Table(title="invstat batch benchmarks (ratios from one run)")
+    for c in ("case", "batch cases/s", "ms/case", "peak MiB", "baseline cases/s", "ratio",
+              "note"):
+        t.add_column(c, justify="left" if c in ("case", "note") else "right")
+    for r in rows:
+        b, n = r["batch"], r["baseline"]
+        note = []
+        if "compile_s" in b:
+            note.append(f"compile {b['compile_s']:.2f} s; DataFrame path "
+                        f"{b['dataframe_cases_per_s']:,.0f}/s")
+        if "method" in b:
+            note.append(b["method"])
+        if "file_mb" in b:
+            note.append(f"{b['cases']:,} cases in {b['seconds']:.2f} s, {b['file_mb']:.0f} MB")
+        if n and "check_max_rel_diff" in n:
+            note.append(f"baseline vs invstat {n['check_max_rel_diff']:.0e}")
+        t.add_row(r["row"], f"{b['cases_per_s']:,.0f}", f"{1e3 / b['cases_per_s']:.4f}",
+                  f"{b['peak_rss_mib']:.0f}",
+                  f"{n['cases_per_s']:,.1f}" if n else "-",
+                  f"{r['speedup']:,.0f}x" if n else "-", "; ".join(note))
+    Console(width=160).print(t)
+    doc = {"machine": desc, "command": "python benchmarks/bench_batch.py"
+           + (" --quick" if q else ""), "rows": rows}
+    print(json.dumps(doc))
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(doc, fh, indent=2)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
