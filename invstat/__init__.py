@@ -15,6 +15,7 @@ from __future__ import annotations
 from . import tolerances
 from .api import solve
 from .calibrate import calibrate
+from .compare import Comparison, compare
 from .criterion import (
     Criterion,
     Option,
@@ -49,6 +50,7 @@ __all__ = [
     "PLAN_UNITS",
     "STATUSES",
     "Builder",
+    "Comparison",
     "Criterion",
     "Equilibrium",
     "Formulation",
@@ -68,6 +70,7 @@ __all__ = [
     "UnknownCriterionError",
     "available_criteria",
     "calibrate",
+    "compare",
     "equilibrium",
     "get_criterion",
     "is_bool",

@@ -37,6 +37,7 @@ COMMANDS = {
     "model": "model",
     "criteria": "criteria",
     "calibrate": "calibrate",
+    "compare": "compare",
 }
 
 #: Result status -> exit code.
