@@ -26,9 +26,10 @@ unilateral : "model", bool, default "model"
     Supports that may only push along each of their directions (``r_kj >= 0``): as the model
     file says (``unilateral = true`` in ``[supports.*]``), every support (true) or none (false).
 friction : float or {support: mu}, default {}
-    A Coulomb friction cone ``|R_t| <= mu R_n`` at a support (second-order cone), the normal
-    being the model's ``superior`` direction (turned with the support's segment); a number
-    applies to every support.
+    A Coulomb friction cone ``|R_t| <= mu R_n`` at a support (second-order cone). The normal
+    ``n`` is the model's *inferior* direction (``-superior`` of ``[frame]``, turned with the
+    support's segment): the fossa and eminence push the condyle down, so ``R_n = n . R >= 0``
+    and ``R_t`` is the rest of ``R``. A number applies to every support.
 backend : "auto", "clarabel", "ipopt", default "auto"
     "auto": Clarabel when the problem is conic (linear or quadratic objective), else Ipopt.
 tie_break : "min_norm", "none", default "min_norm"
@@ -93,7 +94,7 @@ COMMON_OPTIONS: tuple[Option, ...] = (
            "supports push only (r >= 0): as in the model file, all, or none"),
     Option("friction", {}, _is_friction_option,
            "a number >= 0 or a table {support = mu}",
-           "friction cone |R_t| <= mu R_n at the supports (normal: the model's superior)"),
+           "friction cone |R_t| <= mu R_n at the supports (normal: the model's inferior)"),
     Option("backend", "auto", lambda v: v in ("auto", "clarabel", "ipopt"),
            '"auto", "clarabel" or "ipopt"', "solver backend (auto: Clarabel if conic)"),
     Option("tie_break", "min_norm", lambda v: v in ("min_norm", "none"),
@@ -398,7 +399,7 @@ class OptimisationCriterion(Criterion):
                   tuple(f"{eq.support_columns[j][0]}[{eq.support_columns[j][1]}]" for j in idx))
         if friction:
             vecs = b.reaction_vectors()
-            sup = np.asarray(eq.model.frame.superior, float)
+            sup = -np.asarray(eq.model.frame.superior, float)  # inferior: the normal
             for name, mu in friction.items():
                 seg = eq.model.supports[name].segment
                 Rm = eq.motions[seg][0]

@@ -158,7 +158,7 @@ def solve_formulation(crit, eq, p) -> Result:
                             "the first-stage solution is reported and may not be unique")
     F = x[form.force_index].copy()
     small = tol.FACE_RTOL * max(float(np.max(np.abs(F), initial=0.0)), 1.0)
-    F[(F < 0) & (F > -small)] = 0.0
+    F[np.abs(F) < small] = 0.0  # inactive at the solver's tolerance: exactly zero tension
     r = x[form.reaction_index] if form.reaction_index is not None else None
     fun = float(ca.Function("f", [form.x, form.p], [form.objective])(x, p))
     info["variables"] = dict(zip(form.variable_names, x.tolist(), strict=True))

@@ -158,3 +158,40 @@ def swap_side(name: str) -> str:
     if name.endswith("_left"):
         return name[:-5] + "_right"
     return name
+
+
+# -- criteria (issue 3) ---------------------------------------------------------------------
+
+def equilibrium_defect(res, model: Model) -> float:
+    """|sum of forces and moments on the mandible| of a Result, relative to the load,
+    recomputed from the model geometry independently of invstat's statics (unit: 1)."""
+    force = np.zeros(3)
+    moment = np.zeros(3)
+    for name, f in res.muscle_forces.items():
+        m = model.muscles[name]
+        p, o = np.asarray(m.insertion), np.asarray(m.origin)
+        v = f * (o - p) / np.linalg.norm(o - p)
+        force += v
+        moment += np.cross(p, v) / 100.0
+    for name, r in res.support_reactions.items():
+        force += r
+        moment += np.cross(np.asarray(model.supports[name].point), r) / 100.0
+    total = 0.0
+    for ld in model.loads.values():
+        force += ld.force
+        moment += np.cross(np.asarray(ld.point), ld.force) / 100.0
+        total += float(np.linalg.norm(ld.force))
+    return float(np.linalg.norm(np.concatenate([force, moment]))) / max(total, 1.0)
+
+
+def perturbed_params(model: Model, seed: int, *, mm: float = 2.0, rel: float = 0.1) -> dict:
+    """Random model-parameter overrides: muscle origins/insertions moved by N(0, mm) and PCSA
+    scaled by U(1 - rel, 1 + rel) (for ``invstat.solve(..., params=...)``)."""
+    rng = np.random.default_rng(seed)
+    out = {}
+    for name, value in model.parameters().items():
+        if name.startswith("muscles.") and (".origin." in name or ".insertion." in name):
+            out[name] = value + rng.normal(0.0, mm)
+        elif name.startswith("muscles.") and name.endswith(".pcsa"):
+            out[name] = value * rng.uniform(1 - rel, 1 + rel)
+    return out
