@@ -217,8 +217,8 @@ def test_backend_choice_and_capability_error():
     assert (a.solver, b.solver) == ("clarabel", "ipopt")
     np.testing.assert_allclose(a.x, b.x, rtol=1e-7)
     with pytest.raises(invstat.OptionError,
-                       match="smooth non-quadratic objective, which the clarabel backend cannot"
-                             " take .*use backend='ipopt'"):
+                       match=r"smooth non-quadratic objective, which the clarabel backend "
+                             r"cannot take .*use backend='ipopt'"):
         invstat.solve(mdl, "min_stress_cubed", options={"backend": "clarabel"})
     with pytest.raises(invstat.OptionError, match="option 'backend' must be"):
         invstat.solve(mdl, "min_force", options={"backend": "gurobi"})
