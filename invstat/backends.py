@@ -236,6 +236,29 @@ class ClarabelProblem:
         sol = solver.solve()
         return self.solution(sol, P, q, A, b, c)
 
+    def solver(self, p, **settings):
+        """A native Clarabel solver set up at ``p`` and its data ``(P, q, A, b, c)``, for
+        repeated solves with :meth:`resolve` (Clarabel's data update, no new factorisation
+        structure)."""
+        import clarabel
+
+        data = self.data(p)
+        P, q, A, b, _ = data
+        return clarabel.DefaultSolver(P, q, A, b, self.cones(), self.settings(**settings)), data
+
+    def resolve(self, solver, data, *, q=None, b=None) -> Solution:
+        """Solve again after replacing ``q`` and/or ``b`` (same ``P`` and ``A``)."""
+        P, q0, A, b0, c = data
+        upd = {}
+        if q is not None:
+            upd["q"] = np.asarray(q, float)
+        if b is not None:
+            upd["b"] = np.asarray(b, float)
+        if upd:
+            solver.update(**upd)
+        sol = solver.solve()
+        return self.solution(sol, P, upd.get("q", q0), A, upd.get("b", b0), c)
+
     def solution(self, sol, P, q, A, b, c) -> Solution:
         """Map a Clarabel solution to :class:`Solution` (status, KKT residual)."""
         native = str(sol.status).split(".")[-1]
@@ -246,13 +269,11 @@ class ClarabelProblem:
         kkt = math.nan
         fun = math.nan
         if status in ("optimal", "optimal_inaccurate") and x.size:
-            Pf = (P + P.T).tolil()
-            Pf.setdiag(P.diagonal())
-            Pf = Pf.tocsc()
-            stat = Pf @ x + q + A.T @ z
+            Px = P @ x + P.T @ x - P.diagonal() * x  # P holds the upper triangle
+            stat = Px + q + A.T @ z
             prim = A @ x + s - b
             comp = abs(float(s @ z))
-            fun = float(0.5 * x @ (Pf @ x) + q @ x + c)
+            fun = float(0.5 * x @ Px + q @ x + c)
             inf = np.inf
             kkt = max(float(np.linalg.norm(stat, inf)) / (1.0 + float(np.linalg.norm(q, inf))),
                       float(np.linalg.norm(prim, inf)) / (1.0 + float(np.linalg.norm(b, inf))),

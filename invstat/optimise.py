@@ -52,18 +52,30 @@ def _face(form: Formulation):
     return ca.vertcat(xs, eps_f, eps_P), blocks
 
 
-def _face_parameters(form: Formulation, p, xs, fun) -> np.ndarray:
-    H = ca.Function("H", [form.x, form.p], [ca.hessian(form.objective, form.x)[0]])
+def _functions(crit, eq, form: Formulation) -> dict:
+    """Objective and Hessian as casadi Functions of (x, p), compiled once per formulation."""
+    from .formulation import _cache_for
+
+    cache = _cache_for(eq)
+    key = ("functions", *crit._cache_key())
+    if key not in cache:
+        cache[key] = {
+            "f": ca.Function("f", [form.x, form.p], [form.objective]),
+            "H": ca.Function("H", [form.x, form.p], [ca.hessian(form.objective, form.x)[0]]),
+        }
+    return cache[key]
+
+
+def _face_parameters(H, p, xs, fun) -> np.ndarray:
     Px = np.asarray(H(xs, p), float) @ xs
     eps_f = tol.FACE_RTOL * (1.0 + abs(fun))
     eps_P = tol.FACE_RTOL * (1.0 + float(np.max(np.abs(Px), initial=0.0)))
     return np.concatenate([p, xs, [eps_f, eps_P]])
 
 
-def _maybe_nonunique(form: Formulation, p, xs) -> bool:
+def _maybe_nonunique(form: Formulation, Hf, p, xs) -> bool:
     """False when the objective's Hessian pins F (no null direction with a force part)."""
-    H = np.asarray(ca.Function("H", [form.x, form.p], [ca.hessian(form.objective,
-                                                                   form.x)[0]])(xs, p), float)
+    H = np.asarray(Hf(xs, p), float)
     Hs = 0.5 * (H + H.T)
     w, V = np.linalg.eigh(Hs)
     scale = max(float(np.max(np.abs(w), initial=0.0)), 1e-300)
@@ -93,19 +105,19 @@ def _tie_break(crit, eq, form, p, xs, fun):
         cl = get_backend("clarabel")
         cache[key] = (cl.compile(stage2), cl.compile(ranges))
     stage2, ranges = cache[key]
-    q = _face_parameters(form, p, xs, fun)
+    q = _face_parameters(_functions(crit, eq, form)["H"], p, xs, fun)
     s2 = stage2.solve(q)
     n = len(form.force_index)
     lo, hi = np.full(n, np.nan), np.full(n, np.nan)
+    # one Clarabel solver for the 2n range LPs: only q = +-e_i changes between them
+    solver, data = ranges.solver(np.concatenate([q, np.zeros(n)]))
     for i in range(n):
-        e = np.zeros(n)
-        e[i] = 1.0
-        a = ranges.solve(np.concatenate([q, e]))
-        b = ranges.solve(np.concatenate([q, -e]))
-        if a.status in ("optimal", "optimal_inaccurate"):
-            lo[i] = a.x[form.force_index][i]
-        if b.status in ("optimal", "optimal_inaccurate"):
-            hi[i] = b.x[form.force_index][i]
+        for sign, out in ((1.0, lo), (-1.0, hi)):
+            qv = np.zeros(form.nx)
+            qv[form.force_index[i]] = sign
+            r = ranges.resolve(solver, data, q=qv)
+            if r.status in ("optimal", "optimal_inaccurate"):
+                out[i] = r.x[form.force_index[i]]
     return s2, lo, hi
 
 
@@ -131,13 +143,14 @@ def solve_formulation(crit, eq, p) -> Result:
         return result_from_forces(eq, p, np.full(n, np.nan), status=sol.status, message=msg,
                                   info=info, **common)
     x = sol.x
+    fns = _functions(crit, eq, form)
     warnings: list[str] = []
     nonunique = False
     message = f"optimal ({form.objective_class} objective, {sol.solver})"
     if sol.status == "optimal_inaccurate":
         message = f"the {sol.solver} backend reports {sol.native_status}"
     if (crit.params.get("tie_break", "min_norm") == "min_norm" and form.conic
-            and _maybe_nonunique(form, p, x)):
+            and _maybe_nonunique(form, fns["H"], p, x)):
         s2, lo, hi = _tie_break(crit, eq, form, p, x, sol.fun)
         if s2.status in ("optimal", "optimal_inaccurate"):
             x = s2.x
@@ -160,7 +173,7 @@ def solve_formulation(crit, eq, p) -> Result:
     small = tol.FACE_RTOL * max(float(np.max(np.abs(F), initial=0.0)), 1.0)
     F[np.abs(F) < small] = 0.0  # inactive at the solver's tolerance: exactly zero tension
     r = x[form.reaction_index] if form.reaction_index is not None else None
-    fun = float(ca.Function("f", [form.x, form.p], [form.objective])(x, p))
+    fun = float(fns["f"](x, p))
     info["variables"] = dict(zip(form.variable_names, x.tolist(), strict=True))
     return result_from_forces(eq, p, F, status=sol.status, message=message,
                               reaction_scalars=r, fun=fun, nonunique=nonunique,

@@ -244,3 +244,54 @@ def test_formulation_is_symbolic_in_p():
     f2 = crit.solve(eq, eq.parameter_vector(params={"loads.bite.magnitude": 250.0})).x
     np.testing.assert_allclose(f2, 2.5 * f1, rtol=1e-7)
     assert crit.formulate(eq) is form  # cached
+
+
+@pytest.mark.parametrize("seed", [None, 11, 12, 13])
+def test_min_energy_equals_spring_on_the_bundled_model(seed):
+    from problems import perturbed_params
+
+    model = invstat.load_model("default")
+    params = perturbed_params(model, seed, mm=3.0) if seed is not None else None
+    spring = invstat.solve(model, "spring", params=params)
+    energy = invstat.solve(model, "min_energy", params=params)
+    assert energy.status == "optimal"
+    if not spring.info["compressed"]:
+        np.testing.assert_allclose(energy.x, spring.x, rtol=1e-6, atol=1e-6 * spring.x.max())
+    else:  # pragma: no cover - the perturbations above compress nothing
+        assert np.all(energy.x >= 0)
+
+
+def test_min_energy_reproduces_table1():
+    from problems import TABLE1
+
+    res = invstat.solve("default", "min_energy")
+    for muscle, (work, bal) in TABLE1.items():
+        assert res.muscle_forces[f"{muscle}_right"] == pytest.approx(work, abs=0.051)
+        assert res.muscle_forces[f"{muscle}_left"] == pytest.approx(bal, abs=0.051)
+
+
+OPTIONS = [{}, {"upper_bounds": True}, {"friction": 0.4}, {"unilateral": True},
+           {"upper_bounds": True, "friction": {"condyle_right": 0.3}}]
+
+
+@pytest.mark.parametrize("options", OPTIONS, ids=lambda o: ",".join(o) or "plain")
+@pytest.mark.parametrize("name", ["min_force", "min_force_squared", "min_stress_cubed",
+                                  "polynomial", "min_max_activation", "min_energy",
+                                  "min_joint_reaction", "weighted"])
+def test_every_optimum_balances_the_load(name, options):
+    # the bundled supports get one inferior-pointing direction so that unilateral=true is
+    # meaningful (the fossa pushes the condyle down)
+    data = invstat.load_model("default").to_dict()
+    for s in data["supports"].values():
+        s["directions"] = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]]
+    mdl = invstat.model_from_dict(data)
+    res = invstat.solve(mdl, name, options=options)
+    assert res.status == "optimal", res.message
+    assert res.residual <= 1e-8
+    assert equilibrium_defect(res, mdl) <= 1e-8
+    assert np.all(res.x >= 0)
+    if options.get("upper_bounds"):
+        fmax = np.array([m.fmax for m in mdl.muscles.values()])
+        assert np.all(res.x <= fmax * (1 + 1e-8))
+    if options.get("unilateral"):
+        assert np.all(res.reactions[:, 2] <= 1e-7)  # pushes down only
