@@ -104,15 +104,6 @@ class Backend:
         raise NotImplementedError
 
 
-def _sparse(dm, sp):
-    """A casadi DM with sparsity ``sp`` as a scipy CSC matrix, explicit zeros kept."""
-    import scipy.sparse
-
-    data = np.asarray(dm.nonzeros(), float)
-    return scipy.sparse.csc_matrix((data, np.asarray(sp.row()), np.asarray(sp.colind())),
-                                   shape=(sp.size1(), sp.size2()))
-
-
 def _ordered_blocks(form):
     zero = [b for b in form.blocks if b.kind == "zero"]
     nonneg = [b for b in form.blocks if b.kind == "nonneg"]
@@ -184,13 +175,16 @@ class ClarabelProblem:
         zero = ca.SX.zeros(x.numel())
         H = ca.hessian(form.objective, x)[0]
         g = ca.gradient(form.objective, x)
-        self._fP = ca.Function("P", [p], [ca.triu(ca.substitute(H, x, zero))])
-        self._fq = ca.Function("q", [p], [ca.substitute(g, x, zero)])
-        self._fc = ca.Function("c", [p], [ca.substitute(form.objective, x, zero)])
-        self._fA = ca.Function("A", [p], [-ca.substitute(J, x, zero)])
-        self._fb = ca.Function("b", [p], [ca.substitute(e, x, zero)])
-        self._spP = self._fP.sparsity_out(0)
-        self._spA = self._fA.sparsity_out(0)
+        # one function for all the data (nonzeros in the fixed patterns): one call per p
+        Pe = ca.triu(ca.substitute(H, x, zero))
+        Ae = -ca.substitute(J, x, zero)
+        self._fdata = ca.Function("clarabel_data", [p], [
+            ca.veccat(*Pe.nonzeros()) if Pe.nnz() else ca.SX(0, 1),
+            ca.substitute(g, x, zero), ca.substitute(form.objective, x, zero),
+            ca.veccat(*Ae.nonzeros()) if Ae.nnz() else ca.SX(0, 1), ca.substitute(e, x, zero)])
+        self._idx = {k: (np.asarray(sp.row(), np.int64), np.asarray(sp.colind(), np.int64),
+                         (sp.size1(), sp.size2()))
+                     for k, sp in (("P", Pe.sparsity()), ("A", Ae.sparsity()))}
         self.cone_dims = []
         nz = sum(int(b.expr.numel()) for b in blocks if b.kind == "zero")
         nn = sum(int(b.expr.numel()) for b in blocks if b.kind == "nonneg")
@@ -202,13 +196,16 @@ class ClarabelProblem:
 
     def data(self, p):
         """``P`` (upper triangle, CSC), ``q``, ``A`` (CSC), ``b``, constant ``c`` at ``p``."""
-        p = np.asarray(p, float)
-        P = _sparse(self._fP(p), self._spP)
-        A = _sparse(self._fA(p), self._spA)
-        q = np.asarray(self._fq(p), float).ravel()
-        b = np.asarray(self._fb(p), float).ravel()
-        c = float(self._fc(p))
-        return P, q, A, b, c
+        import scipy.sparse
+
+        Pv, q, c, Av, b = self._fdata(np.asarray(p, float))
+        out = {}
+        for key, v in (("P", Pv), ("A", Av)):
+            row, col, shape = self._idx[key]
+            out[key] = scipy.sparse.csc_matrix((np.asarray(v, float).ravel(), row, col),
+                                               shape=shape)
+        return (out["P"], np.asarray(q, float).ravel(), out["A"], np.asarray(b, float).ravel(),
+                float(c))
 
     def cones(self):
         """Clarabel cone objects in row order."""

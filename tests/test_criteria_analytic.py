@@ -295,3 +295,23 @@ def test_every_optimum_balances_the_load(name, options):
         assert np.all(res.x <= fmax * (1 + 1e-8))
     if options.get("unilateral"):
         assert np.all(res.reactions[:, 2] <= 1e-7)  # pushes down only
+
+
+def test_compiled_backends_reuse():
+    # Clarabel: one native solver, data updated for a new load; Ipopt: warm start
+    mdl = model()
+    eq = invstat.equilibrium(mdl)
+    p2 = eq.parameter_vector(params={"loads.bite.magnitude": 170.0})
+    crit = invstat.make_criterion("min_force_squared")
+    prob = crit.compiled(eq)
+    solver, data = prob.solver(eq.p0)
+    first = prob.resolve(solver, data)
+    P, q, A, b, c = prob.data(p2)
+    again = prob.resolve(solver, data, q=q, b=b)
+    np.testing.assert_allclose(again.x, prob.solve(p2).x, rtol=1e-8)
+    np.testing.assert_allclose(again.x, 1.7 * first.x, rtol=1e-8)
+    cubed = invstat.make_criterion("min_stress_cubed").compiled(eq)
+    cold = cubed.solve(eq.p0)
+    warm = cubed.solve(p2, warm_start=True)
+    np.testing.assert_allclose(warm.x, 1.7 * cold.x, rtol=1e-8)
+    assert warm.nit <= cold.nit
