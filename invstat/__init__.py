@@ -15,6 +15,7 @@ from __future__ import annotations
 from . import tolerances
 from .api import solve
 from .calibrate import calibrate
+from .compare import Comparison, compare
 from .criterion import (
     Criterion,
     Option,
@@ -35,6 +36,7 @@ from .errors import (
     SolverError,
     UnknownCriterionError,
 )
+from .formulation import Builder, Formulation, OptimisationCriterion
 from .model import Model, load_model, model_from_dict, model_from_toml
 from .plan import PLAN_KEYS, PLAN_UNITS, validate_plan
 from .registry import available_criteria, get_criterion, make_criterion, register_criterion
@@ -47,8 +49,11 @@ __all__ = [
     "PLAN_KEYS",
     "PLAN_UNITS",
     "STATUSES",
+    "Builder",
+    "Comparison",
     "Criterion",
     "Equilibrium",
+    "Formulation",
     "InfeasibleError",
     "InputError",
     "InvstatError",
@@ -56,6 +61,7 @@ __all__ = [
     "MechanismError",
     "Model",
     "ModelFileError",
+    "OptimisationCriterion",
     "Option",
     "OptionError",
     "PlanError",
@@ -64,6 +70,7 @@ __all__ = [
     "UnknownCriterionError",
     "available_criteria",
     "calibrate",
+    "compare",
     "equilibrium",
     "get_criterion",
     "is_bool",
