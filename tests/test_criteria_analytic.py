@@ -306,7 +306,7 @@ def test_compiled_backends_reuse():
     prob = crit.compiled(eq)
     solver, data = prob.solver(eq.p0)
     first = prob.resolve(solver, data)
-    P, q, A, b, c = prob.data(p2)
+    _, q, _, b, _ = prob.data(p2)
     again = prob.resolve(solver, data, q=q, b=b)
     np.testing.assert_allclose(again.x, prob.solve(p2).x, rtol=1e-8)
     np.testing.assert_allclose(again.x, 1.7 * first.x, rtol=1e-8)
