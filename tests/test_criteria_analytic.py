@@ -315,3 +315,34 @@ def test_compiled_backends_reuse():
     warm = cubed.solve(p2, warm_start=True)
     np.testing.assert_allclose(warm.x, 1.7 * cold.x, rtol=1e-8)
     assert warm.nit <= cold.nit
+
+
+def test_status_maps_cover_the_native_vocabularies():
+    import clarabel
+
+    from invstat.backends import CLARABEL_STATUS, IPOPT_STATUS
+
+    natives = [k for k in vars(clarabel.SolverStatus) if k[0].isupper()]
+    assert natives and set(natives) <= set(CLARABEL_STATUS)
+    assert set(CLARABEL_STATUS.values()) <= set(invstat.STATUSES)
+    assert set(IPOPT_STATUS.values()) <= set(invstat.STATUSES)
+
+
+def test_unbounded_plugin_is_a_solver_error_without_forces():
+    import casadi as ca
+
+    class MaxForce(invstat.OptimisationCriterion):
+        name = "test_max_force"
+        description = "maximise the total force (unbounded without upper bounds)"
+
+        def objective(self, b):
+            return -ca.sum1(b.F)
+
+    mdl = model([*MUSCLES, NEG])  # the muscle behind the hinge lets the others grow without end
+    res = invstat.solve(mdl, MaxForce())
+    assert res.status == "solver_error" and np.all(np.isnan(res.x))
+    assert "DualInfeasible" in res.message and "unbounded" in res.message
+    # with the upper bounds it is a bounded LP
+    bounded = invstat.solve(mdl, MaxForce(upper_bounds=True))
+    assert bounded.status == "optimal"
+    assert bounded.fun == pytest.approx(-np.sum(bounded.x), rel=1e-9)
