@@ -306,10 +306,30 @@ class Builder:
         names += self._extra_names
         m = self.eq.n_reactions if self.r is not None else 0
         x0 = ca.vertcat(ca.SX.ones(n), ca.SX.zeros(m), *self._extra_x0)
+        objective = _check_objective(criterion, objective, x, self.p)
         return Formulation(criterion=criterion, x=x, p=self.p, objective=objective,
                            blocks=tuple(self.blocks), force_index=np.arange(n),
                            reaction_index=np.arange(n, n + m) if self.r is not None else None,
                            x0=x0, variable_names=tuple(names))
+
+
+def _check_objective(criterion: str, f, x, p):
+    """The objective as an SX scalar of (x, p) only, or a clear error for plug-in authors."""
+    if isinstance(f, (int, float, np.floating, np.integer)):
+        f = ca.SX(float(f))
+    if not isinstance(f, ca.SX):
+        raise TypeError(f"criterion {criterion!r}: objective() must return a casadi SX "
+                        f"expression (built from b.F, b.r, b.p, ...), got {type(f).__name__}")
+    if f.numel() != 1:
+        raise TypeError(f"criterion {criterion!r}: objective() must return a scalar, got shape "
+                        f"{f.shape}; sum the terms (casadi.sum1)")
+    known = {v.name() for v in ca.symvar(ca.vertcat(x, p))}
+    free = sorted({v.name() for v in ca.symvar(f)} - known)
+    if free:
+        raise TypeError(f"criterion {criterion!r}: the objective uses symbols that are not "
+                        f"decision variables or parameters: {', '.join(free)}; create extra "
+                        "variables with b.add_variable(name)")
+    return f
 
 
 # cache: eq -> {(criterion class, options): Formulation / compiled problems}

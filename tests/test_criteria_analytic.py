@@ -346,3 +346,24 @@ def test_unbounded_plugin_is_a_solver_error_without_forces():
     bounded = invstat.solve(mdl, MaxForce(upper_bounds=True))
     assert bounded.status == "optimal"
     assert bounded.fun == pytest.approx(-np.sum(bounded.x), rel=1e-9)
+
+
+def test_plugin_objective_errors_are_clear():
+    import casadi as ca
+
+    class Vector(invstat.OptimisationCriterion):
+        name = "test_vector"
+
+        def objective(self, b):
+            return b.F
+
+    class Stray(invstat.OptimisationCriterion):
+        name = "test_stray"
+
+        def objective(self, b):
+            return ca.sum1(b.F) + ca.SX.sym("stray")
+
+    with pytest.raises(TypeError, match=r"must return a scalar.*casadi.sum1"):
+        invstat.solve(model(), Vector())
+    with pytest.raises(TypeError, match=r"symbols that are not decision variables.*stray"):
+        invstat.solve(model(), Stray())
