@@ -243,10 +243,23 @@ class ClarabelProblem:
         P, q, A, b, _ = data
         return clarabel.DefaultSolver(P, q, A, b, self.cones(), self.settings(**settings)), data
 
-    def resolve(self, solver, data, *, q=None, b=None) -> Solution:
-        """Solve again after replacing ``q`` and/or ``b`` (same ``P`` and ``A``)."""
-        P, q0, A, b0, c = data
+    def resolve(self, solver, data, *, p=None, q=None, b=None) -> Solution:
+        """Solve again with new data in the same structure.
+
+        Parameters
+        ----------
+        solver, data
+            From :meth:`solver`.
+        p : (n_p,) float, optional
+            A new parameter vector: every datum (``P, q, A, b``) is re-evaluated and updated
+            in place (the sparsity patterns are fixed, so Clarabel keeps its structure).
+        q, b : (nx,), (rows,) float, optional
+            Replace only these (after ``p``, if both are given).
+        """
+        P, q0, A, b0, c = self.data(p) if p is not None else data
         upd = {}
+        if p is not None:
+            upd = {"P": P.data, "A": A.data, "q": q0, "b": b0}
         if q is not None:
             upd["q"] = np.asarray(q, float)
         if b is not None:

@@ -310,6 +310,9 @@ def test_compiled_backends_reuse():
     again = prob.resolve(solver, data, q=q, b=b)
     np.testing.assert_allclose(again.x, prob.solve(p2).x, rtol=1e-8)
     np.testing.assert_allclose(again.x, 1.7 * first.x, rtol=1e-8)
+    # a new geometry (P, A change too) through the same native solver
+    p3 = eq.parameter_vector(params={"muscles.a.insertion.y": 35.0})
+    np.testing.assert_allclose(prob.resolve(solver, data, p=p3).x, prob.solve(p3).x, rtol=1e-8)
     cubed = invstat.make_criterion("min_stress_cubed").compiled(eq)
     cold = cubed.solve(eq.p0)
     warm = cubed.solve(p2, warm_start=True)

@@ -157,8 +157,9 @@ def test_upper_bounds_agree_with_cvxpy(name):
         assert np.any(res.x >= fmax * (1 - 1e-6))  # some bound is active
 
 
-@pytest.mark.parametrize("name", ["min_force_squared", "min_joint_reaction"])
+@pytest.mark.parametrize("name", ["min_force_squared", "min_joint_reaction", "min_stress_cubed"])
 def test_friction_cones_agree_with_cvxpy(name):
+    # min_stress_cubed: Ipopt with the cone as t >= 0, t^2 >= |v|^2 against power + SOC cones
     model = invstat.load_model("default")
     mu = {"condyle_right": 0.2, "condyle_left": 0.3}
     res = compare(name, model, options={"friction": mu}, friction=mu)
