@@ -370,3 +370,20 @@ def test_plugin_objective_errors_are_clear():
         invstat.solve(model(), Vector())
     with pytest.raises(TypeError, match=r"symbols that are not decision variables.*stray"):
         invstat.solve(model(), Stray())
+
+
+@pytest.mark.parametrize("name", ["min_force", "min_force_squared", "min_stress_cubed",
+                                  "min_max_activation", "min_energy", "min_joint_reaction"])
+def test_mirror_image_swaps_the_sides(name):
+    # the tie-break is deterministic and has no side preference: the mirrored model (bite on
+    # the left) gives the mirrored forces
+    from problems import mirror_model, swap_side
+
+    model = invstat.load_model("default")
+    a = invstat.solve(model, name)
+    b = invstat.solve(mirror_model(model), name)
+    fb = b.muscle_forces
+    swapped = np.array([fb[swap_side(m)] for m in a.muscle_names])
+    np.testing.assert_allclose(swapped, a.x, rtol=1e-6, atol=1e-6 * a.x.max())
+    assert a.nonunique == b.nonunique
+    np.testing.assert_array_equal(invstat.solve(model, name).x, a.x)  # deterministic
