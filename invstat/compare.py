@@ -8,13 +8,13 @@ writers for a CSV and a grouped bar chart (matplotlib, Agg backend), both writte
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from .errors import OptionError
+from .errors import ModelFileError, OptionError
 from .model import Model, load_model
 from .registry import get_criterion, make_criterion
 from .result import Result
@@ -70,10 +70,14 @@ class Comparison:
     ----------
     model : Model
     results : mapping of criterion name to Result
+    skipped : mapping of criterion name to str
+        Criteria the model cannot be solved under (e.g. ``spring`` without stiffnesses) and
+        why, when ``compare(..., skip_inapplicable=True)``.
     """
 
     model: Model
     results: Mapping[str, Result]
+    skipped: Mapping[str, str] = field(default_factory=dict)
 
     @property
     def forces(self):
@@ -138,7 +142,8 @@ class Comparison:
 
 def compare(model: str | Path | Model, criteria: Sequence[str], *,
             plan: Mapping[str, float] | None = None, params: Mapping[str, float] | None = None,
-            options: Mapping[str, Any] | None = None) -> Comparison:
+            options: Mapping[str, Any] | None = None,
+            skip_inapplicable: bool = False) -> Comparison:
     """Solve ``model`` under each criterion.
 
     Parameters
@@ -151,6 +156,9 @@ def compare(model: str | Path | Model, criteria: Sequence[str], *,
     options : mapping, optional
         ``KEY`` for every criterion that takes it, ``CRITERION.KEY`` for one (see
         :func:`split_options`).
+    skip_inapplicable : bool, default False
+        Record a criterion the model file cannot serve (:class:`~invstat.ModelFileError`,
+        e.g. a missing stiffness) in :attr:`Comparison.skipped` instead of raising.
 
     Returns
     -------
@@ -164,5 +172,13 @@ def compare(model: str | Path | Model, criteria: Sequence[str], *,
     eq = equilibrium(m)
     p = eq.parameter_vector(plan, params)
     eq.check_mechanism(p)
-    results = {c: make_criterion(c, **routed[c]).solve(eq, p) for c in criteria}
-    return Comparison(model=m, results=results)
+    results, skipped = {}, {}
+    for c in criteria:
+        crit = make_criterion(c, **routed[c])
+        try:
+            results[c] = crit.solve(eq, p)
+        except ModelFileError as exc:
+            if not skip_inapplicable:
+                raise
+            skipped[c] = " ".join(str(exc).split())
+    return Comparison(model=m, results=results, skipped=skipped)

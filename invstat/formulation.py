@@ -232,8 +232,9 @@ class Builder:
         Reaction scalars (``eq.support_columns`` order), N, when the formulation keeps them.
     """
 
-    def __init__(self, eq, *, reactions: bool):
+    def __init__(self, eq, *, reactions: bool, criterion: str = "this criterion"):
         self.eq = eq
+        self.criterion = criterion
         self.p = eq.p
         n, m = eq.n_muscles, eq.n_reactions
         self.F = ca.SX.sym("F", n)
@@ -260,7 +261,7 @@ class Builder:
         missing = [n for n, m in self.eq.model.muscles.items() if m.stiffness is None]
         if missing:
             raise ModelFileError(
-                f"this criterion needs a stiffness for every muscle; missing for "
+                f"{self.criterion} needs a stiffness for every muscle; missing for "
                 f"{', '.join(missing)}. Add `stiffness = ...` (N/mm) to those [muscles.*] "
                 "tables or calibrate them with `invstat calibrate`",
                 file=self.eq.model.path or self.eq.model.name or "<model>", table="muscles",
@@ -402,7 +403,7 @@ class OptimisationCriterion(Criterion):
         unilateral = self._unilateral_supports(eq)
         friction = self._friction(eq)
         keep_r = bool(unilateral or friction or self.uses_reactions())
-        b = Builder(eq, reactions=keep_r)
+        b = Builder(eq, reactions=keep_r, criterion=f"criterion {self.name!r}")
         muscles = tuple(eq.model.muscles)
         if keep_r:
             b.add("zero", eq.A_F @ b.F + eq.A_R @ b.r + eq.w, "equilibrium",

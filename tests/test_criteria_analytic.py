@@ -121,7 +121,8 @@ def test_min_energy_equals_spring_without_compression():
 
 def test_min_energy_needs_stiffness():
     mdl = model([vertical_muscle(30.0)])
-    with pytest.raises(invstat.ModelFileError, match="needs a stiffness for every muscle"):
+    with pytest.raises(invstat.ModelFileError,
+                       match=r"criterion 'min_energy' needs a stiffness for every muscle"):
         invstat.solve(mdl, "min_energy")
 
 

@@ -121,3 +121,16 @@ def test_custom_criterion_example_runs():
     diff = float(out.split("largest difference")[1].split()[0])
     assert diff < 1e-6
     assert "stress_power" in out
+
+
+def test_compare_skips_criteria_the_model_cannot_serve(capsys):
+    # dynjaw has no stiffnesses: spring and min_energy are skipped with the reason
+    assert main(["compare", "dynjaw", "--no-files"]) == 0
+    err = capsys.readouterr().err
+    assert "skipped spring" in err and "skipped min_energy" in err
+    assert "criterion 'min_energy' needs a stiffness for every muscle" in err
+    assert main(["compare", "dynjaw", "--criteria", "spring,min_force", "--no-files"]) == 2
+    assert main(["compare", "dynjaw", "--criteria", "spring", "--no-files"]) == 2
+    assert "cannot be solved under any of the criteria" in capsys.readouterr().err
+    with pytest.raises(invstat.ModelFileError, match="stiffness"):
+        invstat.compare("dynjaw", ["spring", "min_force"])

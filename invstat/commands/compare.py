@@ -41,7 +41,13 @@ def run(args) -> int:
     criteria = [c.strip() for c in args.criteria.split(",") if c.strip()]
     plan = parse_assignments(args.plan, "plan", numeric=True)
     options = parse_assignments(args.option, "option")
-    cmp = compare(args.model, criteria, plan=plan, options=options)
+    cmp = compare(args.model, criteria, plan=plan, options=options, skip_inapplicable=True)
+    if not cmp.results:
+        for c, why in cmp.skipped.items():
+            sys.stderr.write(f"invstat: {c}: {why}\n")
+        sys.stderr.write("invstat: error: the model cannot be solved under any of the "
+                         "criteria\n")
+        return 2
     df = cmp.forces
     width = max(100, 30 + 12 * len(df.columns))
     con = Console(soft_wrap=True, width=width)
@@ -57,6 +63,10 @@ def run(args) -> int:
                           for r in cmp.results.values()))
     con.print(t)
     code = 0
+    for c, why in cmp.skipped.items():
+        sys.stderr.write(f"invstat: skipped {c}: {why}\n")
+    if cmp.skipped and args.criteria != DEFAULT:
+        code = 2  # a criterion the user asked for could not run
     for c, r in cmp.results.items():
         if r.status != "optimal":
             sys.stderr.write(f"invstat: {c}: {r.status}: {' '.join(r.message.split())}\n")
