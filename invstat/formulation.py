@@ -197,6 +197,33 @@ class Formulation:
         """Linear or quadratic objective (cones are always conic): Clarabel can take it."""
         return self.objective_class in ("linear", "quadratic")
 
+    @property
+    def equalities(self):
+        """(n_eq,) SX: every ``zero`` block stacked (``== 0``), affine in ``x``."""
+        z = [b.expr for b in self.blocks if b.kind == "zero"]
+        return ca.vertcat(*z) if z else ca.SX(0, 1)
+
+    @property
+    def inequalities(self):
+        """(n_in,) SX: every ``nonneg`` block stacked (``>= 0``), affine in ``x``."""
+        z = [b.expr for b in self.blocks if b.kind == "nonneg"]
+        return ca.vertcat(*z) if z else ca.SX(0, 1)
+
+    @property
+    def cones(self) -> tuple:
+        """Each second-order cone ``[t; v]`` (``|v| <= t``) as an SX, affine in ``x``."""
+        return tuple(b.expr for b in self.blocks if b.kind == "soc")
+
+    def forces(self, x) -> np.ndarray:
+        """Muscle forces (n,) N from a numeric ``x``."""
+        return np.asarray(x, float)[self.force_index]
+
+    def reactions(self, x) -> np.ndarray | None:
+        """Reaction scalars (m,) N from a numeric ``x`` (None when eliminated)."""
+        if self.reaction_index is None:
+            return None
+        return np.asarray(x, float)[self.reaction_index]
+
     def without(self, *groups: str) -> Formulation:
         """The same problem with the blocks of ``groups`` dropped (for diagnosis)."""
         return replace(self, blocks=tuple(b for b in self.blocks if b.group not in groups))

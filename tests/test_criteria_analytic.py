@@ -388,3 +388,18 @@ def test_mirror_image_swaps_the_sides(name):
     np.testing.assert_allclose(swapped, a.x, rtol=1e-6, atol=1e-6 * a.x.max())
     assert a.nonunique == b.nonunique
     np.testing.assert_array_equal(invstat.solve(model, name).x, a.x)  # deterministic
+
+
+def test_formulation_views():
+    eq = invstat.equilibrium(model())
+    form = invstat.make_criterion("min_max_activation", upper_bounds=True,
+                                  friction=0.5).formulate(eq)
+    n, m = eq.n_muscles, eq.n_reactions
+    assert form.nx == n + m + 1 and form.variable_names[-1] == "t"
+    assert form.equalities.numel() == 6  # full equilibrium: the cones need the reactions
+    assert form.inequalities.numel() == 3 * n  # tension, upper bounds, epigraph
+    assert len(form.cones) == 2 and all(c.numel() == 3 for c in form.cones)
+    x = np.arange(form.nx, dtype=float)
+    np.testing.assert_array_equal(form.forces(x), np.arange(n))
+    np.testing.assert_array_equal(form.reactions(x), np.arange(n, n + m))
+    assert form.groups == ("equilibrium", "tension", "upper_bounds", "friction", "epigraph")
