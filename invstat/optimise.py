@@ -159,7 +159,7 @@ def solve_formulation(crit, eq, p) -> Result:
             nonunique = bool(np.nanmax(width, initial=0.0) > tol.NONUNIQUE_RTOL * scale)
             info["force_ranges"] = {m: [float(a), float(b)]
                                     for m, a, b in zip(eq.model.muscles, lo, hi, strict=True)}
-            info["tie_break"] = "min_norm"
+            info["tie_break"] = "min_norm (second stage and range LPs: clarabel)"
             if nonunique:
                 free = [m for m, w_ in zip(eq.model.muscles, width, strict=True)
                         if w_ > tol.NONUNIQUE_RTOL * scale]

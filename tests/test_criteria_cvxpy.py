@@ -177,10 +177,15 @@ def test_friction_changes_the_forces():
     assert np.max(np.abs(free.x - cone.x)) > 1.0
 
 
-def test_weighted_osborn_baragar_agrees_with_cvxpy():
-    model = invstat.load_model("default")
+@pytest.mark.parametrize("seed", [None, 4, 5])
+@pytest.mark.parametrize("model_name", ["default", "dynjaw"])
+def test_weighted_osborn_baragar_agrees_with_cvxpy(model_name, seed):
+    model = invstat.load_model(model_name)
+    params = perturbed_params(model, seed) if seed is not None else None
     terms = {"min_force": 1.0, "min_joint_reaction": 0.01}
-    compare("weighted", model, options={"terms": terms}, terms=terms)
+    compare("weighted", model, params=params, options={"terms": terms}, terms=terms)
+    terms = {"min_force_squared": 1.0, "min_max_activation": 1e4}
+    compare("weighted", model, params=params, options={"terms": terms}, terms=terms)
 
 
 def test_unilateral_supports_agree_with_cvxpy():
