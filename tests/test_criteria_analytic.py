@@ -403,3 +403,28 @@ def test_formulation_views():
     np.testing.assert_array_equal(form.forces(x), np.arange(n))
     np.testing.assert_array_equal(form.reactions(x), np.arange(n, n + m))
     assert form.groups == ("equilibrium", "tension", "upper_bounds", "friction", "epigraph")
+
+
+def test_compiled_ipopt_problem_is_differentiable_in_p():
+    # the interface the sensitivity work builds on: nlpsol of the eliminated formulation,
+    # symbolic in p, differentiated by casadi, against central finite differences
+    import casadi as ca
+
+    from invstat.backends import IpoptBackend
+
+    mdl = model([*MUSCLES, NEG])
+    eq = invstat.equilibrium(mdl)
+    form = invstat.make_criterion("min_stress_cubed").formulate(eq)
+    prob = IpoptBackend().compile(form, clip_inactive_lam=True)
+    p = ca.MX.sym("p", eq.p.numel())
+    lbx, ubx = prob.bounds(eq.p0)
+    sol = prob.nlp(x0=np.ones(form.nx), p=p, lbx=lbx, ubx=ubx, lbg=prob.lbg, ubg=prob.ubg)
+    idx = [eq.index("muscles.a.insertion.y"), eq.index("loads.bite.point.y")]
+    J = np.asarray(ca.Function("J", [p], [ca.jacobian(sol["x"], p)])(eq.p0))[:, idx]
+    h = 1e-5
+    for k, i in enumerate(idx):
+        e = np.zeros(eq.p.numel())
+        e[i] = h
+        fd = (prob.solve(eq.p0 + e).x - prob.solve(eq.p0 - e).x) / (2 * h)
+        np.testing.assert_allclose(J[:, k], fd, atol=1e-6 * max(1.0, np.abs(fd).max()))
+    assert np.abs(J).max() > 0.1
