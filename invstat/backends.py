@@ -367,7 +367,7 @@ class IpoptProblem:
                 if b.kind == "nonneg" and row.nnz() == 1 and row.is_constant():
                     j = int(row.sparsity().get_col()[0])
                     coef = float(ca.DM(row)[0, j])
-                    if abs(abs(coef) - 1.0) == 0.0:
+                    if abs(coef) == 1.0:
                         # +-x_j + c(p) >= 0
                         c = ca.substitute(b.expr[i], x, ca.SX.zeros(nx))
                         if coef > 0:
