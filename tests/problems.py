@@ -16,7 +16,16 @@ import numpy as np
 import invstat
 from invstat import Model
 
-SHARED = Path(__file__).resolve().parents[1].parent / "shared"
+
+def _find_shared() -> Path:
+    """The shared/ folder beside the repository (or beside any parent of it)."""
+    for parent in Path(__file__).resolve().parents:
+        if (parent / "shared" / "reference").is_dir():
+            return parent / "shared"
+    return Path(__file__).resolve().parents[1].parent / "shared"
+
+
+SHARED = _find_shared()
 ARTISYNTH = SHARED / "data" / "artisynth_dynjaw"
 REFERENCE = SHARED / "reference"
 
