@@ -37,6 +37,8 @@ COMMANDS = {
     "model": "model",
     "criteria": "criteria",
     "calibrate": "calibrate",
+    "mesh": "mesh",
+    "show": "show",
 }
 
 #: Result status -> exit code.

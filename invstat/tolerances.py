@@ -22,3 +22,10 @@ REFERENCE_LENGTH_MM = 100.0
 IMPLAUSIBLE_EXTENT_MM = 5.0
 #: Unit vectors in ``[frame]`` must be unit and orthogonal to this tolerance (after normalising).
 FRAME_ORTHOGONALITY = 1e-3
+#: Default largest distance (mm) of a mandibular model point from the mandible surface
+#: (``[mesh] tolerance``); the ArtiSynth condyle centres lie 2.4 mm inside theirs.
+MESH_POINT_DISTANCE_MM = 3.0
+#: A mesh vertex closer than this (mm) to a split plane lies on the cut surface.
+MESH_CUT_PLANE_MM = 1e-5
+#: Boolean pieces below this fraction of the total volume are slivers and dropped.
+MESH_SLIVER_RTOL = 1e-9
