@@ -500,7 +500,7 @@ def _default_parts(lm: Mapping[str, np.ndarray], segments: int):
 _DEFAULT_CACHE: dict[tuple, Any] = {}
 
 
-def default_mesh(model="default", *, segments: int = 24):
+def default_mesh(model="default", *, segments: int = 32):
     """The generated default mandible: a watertight surface built from the model's landmarks.
 
     The body follows the dental arch from the symphysis through the first-molar bite point to

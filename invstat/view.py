@@ -41,11 +41,22 @@ def view_axes(model, view: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return r, u, np.cross(r, u)
 
 
+def _fine(m, size: float = 2.5):
+    """The mesh with faces subdivided to edges below ``size`` mm (for painter's ordering)."""
+    import trimesh
+
+    if len(m.faces) > 40_000:
+        return m
+    v, f = trimesh.remesh.subdivide_to_size(m.vertices, m.faces, max_edge=size, max_iter=6)
+    return trimesh.Trimesh(v, f, process=False)
+
+
 def _draw_meshes(ax, meshes: Mapping[str, Any], axes, *, colours, alpha=1.0, flat=None):
     from matplotlib.collections import PolyCollection
     from matplotlib.colors import to_rgb
 
     right, up, toward = axes
+    meshes = {n: _fine(m) for n, m in meshes.items()}
     light = toward + 0.4 * up + 0.2 * right
     light /= np.linalg.norm(light)
     polys, depth, rgb = [], [], []
@@ -126,7 +137,8 @@ def render(model, *, plan: Mapping[str, float] | None = None, criterion: str = "
     def moved(seg, p):
         return transform_points(model, values, seg, p)[0] if operated else np.asarray(p, float)
 
-    fig, axs = plt.subplots(1, 3, figsize=(16.5, 6.2), layout="constrained")
+    fig, axs = plt.subplots(1, 3, figsize=(16.5, 6.6), layout="constrained")
+    spans = []
     for ax, view in zip(axs, VIEWS, strict=True):
         axes = view_axes(model, view)
         right, up, _ = axes
@@ -166,6 +178,17 @@ def render(model, *, plan: Mapping[str, float] | None = None, criterion: str = "
                             zorder=7)
         ax.set_aspect("equal")
         ax.autoscale_view()
+        spans.append((ax, ax.get_xlim(), ax.get_ylim()))
+        if view == "lateral":  # name and force of the working-side (right) muscles
+            for name, m in model.muscles.items():
+                if model.side_of(m.insertion) != model.bite_side():
+                    continue
+                o = proj(m.origin)
+                abbr = "".join(w[0].upper() for w in name.split("_")[:-1])
+                ax.annotate(f"{abbr} {forces[name]:.0f} N", xy=o, xytext=(3, 0),
+                            textcoords="offset points", fontsize=8, va="center",
+                            zorder=8, bbox={"boxstyle": "round,pad=0.15", "fc": "white",
+                                            "ec": "none", "alpha": 0.75})
         ax.set_title({"lateral": "lateral (from the right)",
                       "frontal": "frontal (subject's right on the left)",
                       "top": "top (anterior up)"}[view], fontsize=11)
@@ -173,6 +196,15 @@ def render(model, *, plan: Mapping[str, float] | None = None, criterion: str = "
         ax.set_yticks([])
         for sp in ax.spines.values():
             sp.set_visible(False)
+    # one scale (mm per inch) in all three views, and a 20 mm scale bar in each
+    half = max(max(x[1] - x[0], y[1] - y[0]) for _, x, y in spans) / 2 + 5.0
+    for ax, x, y in spans:
+        cx, cy = sum(x) / 2, sum(y) / 2
+        ax.set_xlim(cx - half, cx + half)
+        ax.set_ylim(cy - half, cy + half)
+        x0, y0 = cx - half + 4, cy - half + 4
+        ax.plot([x0, x0 + 20], [y0, y0], color="k", lw=2)
+        ax.text(x0 + 10, y0 + 2, "20 mm", ha="center", va="bottom", fontsize=8)
     sm = plt.cm.ScalarMappable(norm=norm, cmap=cmap)
     cb = fig.colorbar(sm, ax=axs, shrink=0.7, pad=0.01, aspect=30)
     cb.set_label(f"muscle force (N), criterion {res.criterion}")
