@@ -468,12 +468,13 @@ def _default_parts(lm: Mapping[str, np.ndarray], segments: int):
     parts = []
     prev = None
     for lx, py, top, bot, t in sections:
-        sec = [np.array([lx, py, top - t]), np.array([lx, py, bot + t])]
+        # the alveolar part is narrower than the basal bone: crest ball 2 mm thinner
+        tc = max(t - 2.0, 2.5)
+        sec = [(np.array([lx, py, top - tc]), tc), (np.array([lx, py, bot + t]), t)]
         if prev is not None:
             parts.append(manifold3d.Manifold.batch_hull(
-                [ball(prev[0][0], prev[1]), ball(prev[0][1], prev[1]),
-                 ball(sec[0], t), ball(sec[1], t)]))
-        prev = (sec, t)
+                [ball(c, rad) for c, rad in (*prev, *sec)]))
+        prev = sec
     # The ramus plate: from the angle to the sigmoid notch, through the deep masseter insertion.
     r = 3.0
     neck = np.array([C[0] - 3.5, C[1] - 2.0, C[2] - 16.0])

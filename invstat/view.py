@@ -56,7 +56,6 @@ def _draw_meshes(ax, meshes: Mapping[str, Any], axes, *, colours, alpha=1.0, fla
     from matplotlib.colors import to_rgb
 
     right, up, toward = axes
-    meshes = {n: _fine(m) for n, m in meshes.items()}
     light = toward + 0.4 * up + 0.2 * right
     light /= np.linalg.norm(light)
     polys, depth, rgb = [], [], []
@@ -127,6 +126,8 @@ def render(model, *, plan: Mapping[str, float] | None = None, criterion: str = "
     surface = meshmod.load_mesh(model) if mesh is None else mesh
     segments = meshmod.split_mesh(surface, model)
     post = meshmod.displace(segments, model, values) if operated else segments
+    segments = {n: _fine(m) for n, m in segments.items()}
+    post = {n: _fine(m) for n, m in post.items()} if operated else segments
     res = solve(model, criterion, plan=values, options=options)
     res0 = solve(model, criterion, options=options) if operated else res
     forces = res.muscle_forces

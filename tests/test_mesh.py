@@ -219,9 +219,9 @@ def test_mesh_far_from_points_warns_each(tmp_path, default):
     _, mesh, _ = default
     _write_mesh(mesh, tmp_path / "jaw.stl")
     model = _model_file(tmp_path, extra='[mesh]\npath = "jaw.stl"\n'
-                                        'transform = [[1,0,0,0],[0,1,0,20],[0,0,1,0],'
+                                        'transform = [[1,0,0,0],[0,1,0,60],[0,0,1,0],'
                                         '[0,0,0,1]]\n')
-    with pytest.warns(InvstatWarning, match=r"13 model point\(s\) lie farther than 3 mm") as w:
+    with pytest.warns(InvstatWarning, match=r"15 model point\(s\) lie farther than 3 mm") as w:
         M.load_mesh(model)
     assert "condyle_left (support)" in str(w[0].message)
 
