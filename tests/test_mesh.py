@@ -296,3 +296,26 @@ def test_cli_show_writes_png(tmp_path, capsys):
     assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 20_000
     assert main(["show", "default", "--out", str(tmp_path / "fig.txt")]) == 2
     assert main(["show", "default", "--plan", "nope=1", "--out", str(out)]) == 2
+
+
+def test_render_preoperative_figure(default):
+    from invstat import view
+
+    model, mesh, _ = default
+    fig = view.render(model, mesh=mesh, dpi=50)
+    assert "pre-operative" in fig._suptitle.get_text()
+    titles = [ax.get_title() for ax in fig.axes[:3]]
+    assert titles[0].startswith("lateral") and titles[1].startswith("frontal")
+    assert titles[2].startswith("top")
+    # one scale in all views
+    spans = {round(ax.get_xlim()[1] - ax.get_xlim()[0], 6) for ax in fig.axes[:3]}
+    assert len(spans) == 1
+    # lateral view: anterior to the right, so the bite point lies right of the condyles
+    right, up, _ = view.view_axes(model, "lateral")
+    assert np.allclose(right, model.frame.anterior) and np.allclose(up, model.frame.superior)
+
+
+def test_cli_show_unknown_criterion(tmp_path):
+    assert main(["show", "default", "--criterion", "nope", "--out",
+                 str(tmp_path / "f.png")]) == 2
+    assert not (tmp_path / "f.png").exists()
