@@ -22,6 +22,11 @@ REFERENCE_LENGTH_MM = 100.0
 IMPLAUSIBLE_EXTENT_MM = 5.0
 #: Unit vectors in ``[frame]`` must be unit and orthogonal to this tolerance (after normalising).
 FRAME_ORTHOGONALITY = 1e-3
+#: Relative slack of the optimal set in the second (tie-break) stage of a non-unique optimum.
+FACE_RTOL = 1e-9
+#: A force range over the optimal set wider than this (relative to the largest force) makes
+#: the optimum non-unique.
+NONUNIQUE_RTOL = 1e-6
 #: Default largest distance (mm) of a mandibular model point from the mandible surface
 #: (``[mesh] tolerance``); the ArtiSynth condyle centres lie 2.4 mm inside theirs.
 MESH_POINT_DISTANCE_MM = 3.0
