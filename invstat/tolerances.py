@@ -27,3 +27,10 @@ FACE_RTOL = 1e-9
 #: A force range over the optimal set wider than this (relative to the largest force) makes
 #: the optimum non-unique.
 NONUNIQUE_RTOL = 1e-6
+#: Default largest distance (mm) of a mandibular model point from the mandible surface
+#: (``[mesh] tolerance``); the ArtiSynth condyle centres lie 2.4 mm inside theirs.
+MESH_POINT_DISTANCE_MM = 3.0
+#: A mesh vertex closer than this (mm) to a split plane lies on the cut surface.
+MESH_CUT_PLANE_MM = 1e-5
+#: Boolean pieces below this fraction of the total volume are slivers and dropped.
+MESH_SLIVER_RTOL = 1e-9
