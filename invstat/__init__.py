@@ -16,6 +16,7 @@ from . import tolerances
 from .api import solve
 from .batch import jacobian_batch, solve_batch
 from .calibrate import calibrate
+from .compare import Comparison, compare
 from .criterion import (
     Criterion,
     Option,
@@ -50,6 +51,7 @@ __all__ = [
     "PLAN_UNITS",
     "STATUSES",
     "Builder",
+    "Comparison",
     "Criterion",
     "Equilibrium",
     "Formulation",
@@ -69,6 +71,7 @@ __all__ = [
     "UnknownCriterionError",
     "available_criteria",
     "calibrate",
+    "compare",
     "equilibrium",
     "get_criterion",
     "is_bool",

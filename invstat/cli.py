@@ -37,8 +37,14 @@ COMMANDS = {
     "model": "model",
     "criteria": "criteria",
     "calibrate": "calibrate",
+<<<<<<< HEAD
     "sweep": "sweep",
     "study": "study",
+=======
+    "compare": "compare",
+    "mesh": "mesh",
+    "show": "show",
+>>>>>>> criteria
 }
 
 #: Result status -> exit code.
