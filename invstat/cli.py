@@ -37,14 +37,11 @@ COMMANDS = {
     "model": "model",
     "criteria": "criteria",
     "calibrate": "calibrate",
-<<<<<<< HEAD
     "sweep": "sweep",
     "study": "study",
-=======
     "compare": "compare",
     "mesh": "mesh",
     "show": "show",
->>>>>>> criteria
 }
 
 #: Result status -> exit code.
