@@ -403,8 +403,9 @@ class _OptimisationBatch:
         self.tie_break = (crit.params.get("tie_break", "min_norm") == "min_norm"
                           and form.conic)
         if self.tie_break:
-            H = ca.hessian(form.objective, form.x)[0]
-            self._hessian = ca.Function("H", [form.x, form.p], [H])
+            from .optimise import _functions
+
+            self._hessian = _functions(crit, eq, form)["H"]  # the one-at-a-time Hessian
         if self.kind == "ipopt":
             from .backends import IpoptBackend
 
@@ -459,7 +460,7 @@ class _OptimisationBatch:
                 failed2 = self._second_stage(P, xs, fun, tied)
         F = xs[:, self.force_index].copy()
         small = tol.FACE_RTOL * np.maximum(np.max(np.abs(F), axis=1, initial=0.0), 1.0)
-        F[(F < 0) & (F > -small[:, None])] = 0.0
+        F[np.abs(F) < small[:, None]] = 0.0  # as solve_formulation: inactive -> exactly zero
         residual = np.full(c, np.nan)
         if ok.any():
             cols = np.flatnonzero(ok)
@@ -545,19 +546,13 @@ class _ClarabelRunner:
     """
 
     def __init__(self, prob, *, fresh: bool = False):
-        import casadi as ca
-
         self.prob = prob
         self.fresh = fresh
-        p = ca.SX.sym("p", prob._fP.size1_in(0))
-        Pe, Ae = prob._fP(p), prob._fA(p)
-        self._data = ca.Function("data", [p], [ca.vertcat(*Pe.nonzeros()), prob._fq(p),
-                                               ca.vertcat(*Ae.nonzeros()), prob._fb(p),
-                                               prob._fc(p)])
-        spP, spA = prob._spP, prob._spA
-        rows, cols = spP.get_triplet()
-        self._P_ij = (np.asarray(rows, dtype=np.intp), np.asarray(cols, dtype=np.intp))
-        self._spP, self._spA = spP, spA
+        self._data = prob._fdata  # (P nonzeros, q, c, A nonzeros, b) of p: the solve's own
+        self._sp = prob._idx  # {"P"|"A": (row, colind, shape)}
+        row, colind, _ = self._sp["P"]
+        cols = np.repeat(np.arange(colind.size - 1), np.diff(colind))
+        self._P_ij = (np.asarray(row, dtype=np.intp), cols.astype(np.intp))
         self._solver = None
 
     def run(self, P: np.ndarray):
@@ -570,21 +565,17 @@ class _ClarabelRunner:
         prob, c = self.prob, P.shape[1]
         nx = prob.form.nx
         outs = self._data.map(c)(P) if c > 1 else self._data(P[:, 0])
-        Pnz, q, Anz, b, cc = (np.asarray(v, float).reshape(-1, c) for v in outs)
+        Pnz, q, cc, Anz, b = (np.asarray(v, float).reshape(-1, c) for v in outs)
         xs = np.full((c, nx), np.nan)
         status = np.empty(c, object)
         native = [""] * c
         nit = np.zeros(c, np.int32)
         fun = np.full(c, np.nan)
-        spP, spA = self._spP, self._spA
+        (rP, cP, shP), (rA, cA, shA) = self._sp["P"], self._sp["A"]
         for i in range(c):
             if self._solver is None or self.fresh:
-                Pm = scipy.sparse.csc_matrix((Pnz[:, i], np.asarray(spP.row()),
-                                              np.asarray(spP.colind())),
-                                             shape=(spP.size1(), spP.size2()))
-                Am = scipy.sparse.csc_matrix((Anz[:, i], np.asarray(spA.row()),
-                                              np.asarray(spA.colind())),
-                                             shape=(spA.size1(), spA.size2()))
+                Pm = scipy.sparse.csc_matrix((Pnz[:, i], rP, cP), shape=shP)
+                Am = scipy.sparse.csc_matrix((Anz[:, i], rA, cA), shape=shA)
                 self._solver = clarabel.DefaultSolver(Pm, q[:, i].copy(), Am, b[:, i].copy(),
                                                       prob.cones(), prob.settings())
             else:
@@ -621,7 +612,7 @@ def _optimisation_batch(eq, crit) -> _OptimisationBatch | None:
         prob = crit.compiled(eq, form)
         if getattr(prob, "solver_name", None) not in ("clarabel", "ipopt") or (
                 prob.solver_name == "clarabel"
-                and not all(hasattr(prob, a) for a in ("_fP", "_fq", "_fA", "_fb"))):
+                and not all(hasattr(prob, a) for a in ("_fdata", "_idx"))):
             return None
         hit = cache[key] = _OptimisationBatch(eq, crit, form, prob)
     return hit
