@@ -23,9 +23,10 @@ sweep-1M          ``invstat sweep`` of 1,002,501 cases to Parquet (wall time and
 <conic name>      ``solve_batch`` of a criterion solved by Clarabel; baseline: a per-case
                   Python loop that rebuilds and solves the cvxpy problem (Clarabel).
 <ipopt name>      the same for criteria solved by Ipopt (cvxpy baseline with power cones).
-study             ``run_bsso`` (81 + 10 cases) under all 8 criteria, plus the spring Jacobian
-                  of the sweep; baseline: the same cases solved one at a time with
-                  ``invstat.solve``.
+study             ``run_bsso(n_random=5)`` (81 + 10 cases: Table 3 and superposition) under all
+                  8 criteria, plus the spring Jacobian (8 plan keys) of every case; baseline:
+                  the same 91 x 8 cases solved one at a time with ``invstat.solve`` (no
+                  Jacobian, no study tables).
 """
 
 from __future__ import annotations
@@ -218,38 +219,41 @@ def m_cvxpy(n, name, options=None):
 
 def m_study(_n):
     import invstat
-    from invstat.study import run_bsso, single_displacements
+    from invstat.study import run_bsso
 
     model = invstat.load_model("default")
-    run_bsso(model, "spring", progress=False)  # imports and first builds
+    run_bsso(model, "spring", n_random=5, progress=False)  # imports and first builds
     t0 = time.perf_counter()
     cases = 0
     for name in ALL_CRITERIA:
-        s = run_bsso(model, name, progress=False)
+        s = run_bsso(model, name, n_random=5, progress=False)  # 81 + 5 planned + 5 random
         cases += len(s.cases) + len(s.combinations)
-    plans = single_displacements()
-    invstat.jacobian_batch(model, "spring", plans[[c for c in plans.columns
-                                                   if c in invstat.PLAN_KEYS]])
+    plans = pd_plan_table(s)
+    invstat.jacobian_batch(model, "spring", plans)  # all 8 plan keys, every case
     dt = time.perf_counter() - t0
-    return {"cases": cases, "seconds": dt}
+    return {"cases": cases, "seconds": dt, "jacobian_cases": len(plans)}
+
+
+def pd_plan_table(study):
+    import pandas as pd
+
+    import invstat
+
+    both = pd.concat([study.cases, study.combinations], ignore_index=True)
+    return both[[c for c in both.columns if c in invstat.PLAN_KEYS]].fillna(0.0)
 
 
 def m_study_naive(_n):
     import invstat
-    from invstat.study import seeded_combinations, single_displacements
+    from invstat.study import run_bsso
 
     model = invstat.load_model("default")
-    plans = single_displacements()
-    combos = seeded_combinations()
-    keys = [c for c in plans.columns if c in invstat.PLAN_KEYS]
-    rows = [dict(r) for _, r in plans[keys].iterrows()]
-    rows += [dict(r) for _, r in combos[[c for c in combos.columns
-                                         if c in invstat.PLAN_KEYS]].iterrows()]
-    invstat.solve(model, "spring")
+    plans = pd_plan_table(run_bsso(model, "spring", n_random=5, progress=False))
+    rows = [{k: float(v) for k, v in r.items()} for _, r in plans.iterrows()]
     t0 = time.perf_counter()
     for name in ALL_CRITERIA:
         for r in rows:
-            invstat.solve(model, name, plan={k: float(v) for k, v in r.items()})
+            invstat.solve(model, name, plan=r)
     dt = time.perf_counter() - t0
     return {"cases": len(rows) * len(ALL_CRITERIA), "seconds": dt}
 
