@@ -382,6 +382,7 @@ class _OptimisationBatch:
         import casadi as ca
 
         self.eq, self.crit, self.form, self.prob = eq, crit, form, prob
+        self._lock = threading.Lock()
         self.kind = prob.solver_name
         p = eq.p
         n = eq.n_muscles
@@ -436,6 +437,10 @@ class _OptimisationBatch:
         return f.map(c) if c > 1 else f
 
     def solve_chunk(self, names, base, X) -> dict[str, Any]:
+        with self._lock:  # one solver state per batch object (Dask workers may use threads)
+            return self._solve_chunk(names, base, X)
+
+    def _solve_chunk(self, names, base, X) -> dict[str, Any]:
         eq, c = self.eq, X.shape[0]
         P = _full_parameters(eq, names, base, X)
         xs = np.full((c, self.form.nx), np.nan)
@@ -681,8 +686,7 @@ class _Job:
 
     model_toml: str
     model_name: str
-    criterion: str
-    options: tuple
+    criterion: Criterion  # the instance (pickled: plug-ins registered in-session work too)
     names: tuple[str, ...]
     base: np.ndarray
     wrt: tuple[str, ...]
@@ -700,11 +704,12 @@ _SETUPS: dict[str, tuple[Equilibrium, Criterion]] = {}
 def _job_setup(job: _Job) -> tuple[Equilibrium, Criterion]:
     from .model import model_from_toml
 
-    key = hashlib.sha1(repr((job.model_toml, job.criterion, job.options)).encode()).hexdigest()
+    crit = job.criterion
+    key = hashlib.sha1(repr((job.model_toml, type(crit).__module__, type(crit).__qualname__,
+                             sorted(crit.params.items()))).encode()).hexdigest()
     hit = _SETUPS.get(key)
     if hit is None:
         model = model_from_toml(job.model_toml, file=job.model_name or "<dask job>")
-        crit = make_criterion(job.criterion, **dict(job.options))
         hit = (equilibrium(model), crit)
         if len(_SETUPS) > 16:
             _SETUPS.clear()
@@ -801,8 +806,8 @@ def iter_batches(model: str | Path | Model, criterion: str | Criterion = "spring
                                     diagnostics) | {"cases": X}
                        for X in _checked(chunk_iter, names))
         else:
-            job = _Job(model_toml=m.to_toml(), model_name=m.name or "", criterion=crit.name,
-                       options=tuple(sorted(crit.params.items())), names=names, base=base,
+            job = _Job(model_toml=m.to_toml(), model_name=m.name or "", criterion=crit,
+                       names=names, base=base,
                        wrt=wrt_t, jit=bool(jit), threads=int(threads or 1),
                        diagnostics=diagnostics)
             results = _dask_results(client, job, _checked(chunk_iter, names))

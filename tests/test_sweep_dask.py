@@ -98,3 +98,20 @@ def test_dask_local_cluster_equals_in_process():
     np.testing.assert_array_equal(d1.table["residual"], d2.table["residual"])
     assert (d2.table["status"] == "optimal").all()
     np.testing.assert_array_equal(f1.to_numpy(), f3.to_numpy())
+
+
+def test_dask_optimisation_criterion_and_plugin_equal_in_process():
+    """Ipopt/Clarabel batch paths on workers (each chunk starts cold: same as in-process)."""
+    distributed = pytest.importorskip("distributed")
+    if "min_stress_cubed" not in invstat.available_criteria():
+        pytest.skip("optimisation criteria not on this branch")
+    model = invstat.load_model("default")
+    X = np.random.default_rng(8).uniform(-5, 5, (12, 2))
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster, \
+            distributed.Client(cluster) as client:
+        for name in ("min_stress_cubed", "min_force"):
+            a = solve_batch(model, name, X, keys=["dtr", "drot"], chunk_size=4)
+            b = solve_batch(model, name, X, keys=["dtr", "drot"], chunk_size=4,
+                            scheduler=client)
+            np.testing.assert_array_equal(a.to_numpy(), b.to_numpy())
