@@ -55,6 +55,9 @@ COMPILED_CHUNK = 100_000
 LOOP_CHUNK = 200
 #: ``jit=None`` compiles only when a run has at least this many cases (compiling costs ~0.5 s).
 JIT_MIN_CASES = 20_000
+#: Cases per call of a mapped compiled function (CasADi builds a map in time proportional to
+#: its size, so one block size is built once and reused).
+MAP_BLOCK = 8192
 #: Flags given to the C compiler for JIT.
 JIT_FLAGS = ("-O3", "-march=native")
 
@@ -205,6 +208,17 @@ class _Compiled:
         self.residual = bool(residual)
         if residual:
             outs.append(ca.substitute(ca.norm_2(res) / scale, eq.p, pe))
+        extra = inputs[len(names):]
+        if extra:
+            # wrt keys that are not varied: differentiate first, then fold their base values
+            # into constants (13,000 -> 1,000 operations for all 8 plan keys on a 2-key grid)
+            xv = ca.SX.sym("xv", len(names))
+            repl = ca.vertcat(xv, ca.DM([float(base[eq.index(nm)]) for nm in extra]))
+            outs = ca.substitute(outs, [x], [repl])
+            x = xv
+            self.inputs = names
+        if hasattr(ca, "cse"):
+            outs = ca.cse(outs)
         self.jit = False
         self.n_instructions = ca.Function("f", [x], outs).n_instructions()
         opts: dict[str, Any] = {}
@@ -230,19 +244,23 @@ class _Compiled:
         self._maps: dict[tuple[int, int], Any] = {}
         self._lock = threading.Lock()
 
-    def __call__(self, X: np.ndarray, threads: int) -> dict[str, np.ndarray]:
-        """Evaluate ``X`` ((c, len(inputs)) float) in one mapped call."""
-        c = X.shape[0]
-        key = (c, threads)
+    def _mapped(self, size: int, threads: int):
+        key = (size, threads)
         with self._lock:
             fm = self._maps.get(key)
             if fm is None:
-                fm = (self.f.map(c, "thread", threads) if threads > 1 else self.f.map(c))
+                fm = (self.f.map(size, "thread", threads) if threads > 1 else self.f.map(size))
                 if len(self._maps) > 8:
                     self._maps.clear()
                 self._maps[key] = fm
-        # evaluate through CasADi's buffer interface: numpy memory in and out, no DM copies.
-        # Row-major (c, m) numpy is column-major (m, c), the layout of the mapped function.
+        return fm
+
+    def __call__(self, X: np.ndarray, threads: int) -> dict[str, np.ndarray]:
+        """Evaluate ``X`` ((c, len(inputs)) float): blocks of :data:`MAP_BLOCK` cases, each one
+        call of the mapped function."""
+        c = X.shape[0]
+        # CasADi's buffer interface: numpy memory in and out, no DM copies. Row-major (c, m)
+        # numpy is column-major (m, c), the layout of the mapped function.
         Xc = np.ascontiguousarray(X, dtype=float)
         F = np.empty((c, self.n))
         outs = [F]
@@ -253,11 +271,27 @@ class _Compiled:
         residual = np.empty(c) if self.residual else None
         if residual is not None:
             outs.append(residual)
+        # building a map costs time in proportion to its size: one fixed block size, the
+        # last partial block padded (a smaller run gets a map of its own size)
+        size = min(c, MAP_BLOCK)
+        fm = self._mapped(size, threads)
         buf, evaluate = fm.buffer()
-        buf.set_arg(0, memoryview(Xc))
-        for j, arr in enumerate(outs):
-            buf.set_res(j, memoryview(arr))
-        evaluate()
+        for start in range(0, c, size):
+            stop = min(start + size, c)
+            if stop - start == size:
+                xin, targets = Xc[start:stop], [a[start:stop] for a in outs]
+            else:  # pad the tail with copies of its first case
+                xin = np.empty((size, Xc.shape[1]))
+                xin[:stop - start] = Xc[start:stop]
+                xin[stop - start:] = Xc[start]
+                targets = [np.empty((size, *a.shape[1:])) for a in outs]
+            buf.set_arg(0, memoryview(np.ascontiguousarray(xin)))
+            for j, arr in enumerate(targets):
+                buf.set_res(j, memoryview(arr))
+            evaluate()
+            if stop - start != size:
+                for a, t in zip(outs, targets, strict=True):
+                    a[start:stop] = t[:stop - start]
         res = {"forces": F}
         if residual is not None:
             res["residual"] = residual

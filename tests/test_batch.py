@@ -223,3 +223,14 @@ def test_optimisation_batch_reports_infeasible_cases(model):
                       options={"upper_bounds": True})
     np.testing.assert_allclose(forces.iloc[2].to_numpy(), r.x, rtol=RTOL,
                                atol=RTOL * np.max(r.x))
+
+
+def test_map_blocks_with_padded_tail(model, monkeypatch):
+    plans = _plans(np.random.default_rng(12), n=23)
+    whole = jacobian_batch(model, "spring", plans, wrt=["dtr", "yaw_left"], diagnostics=True)
+    monkeypatch.setattr(batch, "MAP_BLOCK", 5)  # 4 full blocks and a padded tail of 3
+    batch._COMPILED.clear()
+    blocks = jacobian_batch(model, "spring", plans, wrt=["dtr", "yaw_left"], diagnostics=True)
+    for a, b in zip(whole[:2], blocks[:2], strict=True):
+        np.testing.assert_array_equal(a.to_numpy(), b.to_numpy())
+    np.testing.assert_array_equal(whole[2].table["residual"], blocks[2].table["residual"])
