@@ -65,8 +65,11 @@ def m_spring(n, jac=False):
     X = _grid(n)
     wrt = list(invstat.PLAN_KEYS) if jac else None
     t0 = time.perf_counter()
-    for _ in iter_batches(model, "spring", X[:1000], keys=["dtr", "drot"], wrt=wrt, jit=True,
-                          diagnostics=False):
+    from invstat.batch import MAP_BLOCK
+
+    # one-time setup: JIT compile and the map of MAP_BLOCK cases (reported as compile_s)
+    for _ in iter_batches(model, "spring", X[:2 * MAP_BLOCK], keys=["dtr", "drot"], wrt=wrt,
+                          jit=True, diagnostics=False):
         pass
     compile_s = time.perf_counter() - t0
     t0 = time.perf_counter()
