@@ -39,6 +39,7 @@ from .model import Model, load_model, model_from_dict, model_from_toml
 from .plan import PLAN_KEYS, PLAN_UNITS, validate_plan
 from .registry import available_criteria, get_criterion, make_criterion, register_criterion
 from .result import STATUSES, Result, result_from_forces
+from .sensitivity import Sensitivity, sensitivity, superposition_table
 from .statics import Equilibrium, equilibrium
 
 __version__ = "0.1.0"
@@ -60,6 +61,7 @@ __all__ = [
     "OptionError",
     "PlanError",
     "Result",
+    "Sensitivity",
     "SolverError",
     "UnknownCriterionError",
     "available_criteria",
@@ -76,7 +78,9 @@ __all__ = [
     "model_from_toml",
     "register_criterion",
     "result_from_forces",
+    "sensitivity",
     "solve",
+    "superposition_table",
     "tolerances",
     "validate_plan",
 ]

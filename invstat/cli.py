@@ -37,6 +37,7 @@ COMMANDS = {
     "model": "model",
     "criteria": "criteria",
     "calibrate": "calibrate",
+    "sensitivity": "sensitivity",
 }
 
 #: Result status -> exit code.
