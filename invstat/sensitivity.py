@@ -51,6 +51,11 @@ __all__ = ["METHODS", "Sensitivity", "parameter_unit", "sensitivity", "superposi
 #: How a derivative was obtained (the ``method`` field of :class:`Sensitivity`).
 METHODS = {
     "closed_form": "symbolic differentiation of the criterion's closed form F(p) (CasADi SX)",
+    "kkt_active_set": "implicit differentiation of the KKT conditions on the active set at the "
+                      "solution (conic criteria, or reactions kept as variables)",
+    "nlpsol_parametric": "parametric sensitivity of the casadi nlpsol (Ipopt) solution, "
+                         "reactions eliminated, clip_inactive_lam=True (checked against the "
+                         "KKT derivative)",
 }
 
 _AXES = ("x", "y", "z")
@@ -120,7 +125,10 @@ class Sensitivity:
         zero multiplier): its derivative differs on the two sides of the point, and the
         Jacobian row holds NaN there rather than a number that is wrong on one side.
     one_sided_params : mapping of muscle -> tuple of str
-        For a one-sided muscle, the parameters along which the active set would change.
+        For a one-sided muscle, the parameters whose right and left derivatives differ.
+    jacobian_plus, jacobian_minus : (n, q) float or None
+        At a degenerate point: the right (parameter increasing) and left (decreasing)
+        derivatives of every force; None where the derivative is two-sided everywhere.
     warnings : tuple of str
     info : mapping
         Method-specific extras (e.g. the active set of a conic criterion).
@@ -142,13 +150,15 @@ class Sensitivity:
     reaction_hessian: np.ndarray | None = None
     one_sided: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))
     one_sided_params: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
+    jacobian_plus: np.ndarray | None = None
+    jacobian_minus: np.ndarray | None = None
     warnings: tuple[str, ...] = ()
     info: Mapping[str, Any] = field(default_factory=dict)
 
     def __post_init__(self):
         set_ = object.__setattr__
         for name in ("values", "forces", "jacobian", "reactions", "reaction_jacobian",
-                     "hessian", "reaction_hessian"):
+                     "hessian", "reaction_hessian", "jacobian_plus", "jacobian_minus"):
             set_(self, name, _frozen(getattr(self, name)))
         one = np.array(self.one_sided if len(self.one_sided) else
                        np.zeros(len(self.muscle_names), bool), dtype=bool)
@@ -255,6 +265,12 @@ class Sensitivity:
                           if flag},
             "warnings": list(self.warnings),
         }
+        if self.jacobian_plus is not None:
+            out["one_sided_jacobian"] = {
+                m: {p: {"plus": num(self.jacobian_plus[i, j]),
+                        "minus": num(self.jacobian_minus[i, j])}
+                    for j, p in enumerate(self.params)}
+                for i, m in enumerate(self.muscle_names) if self.one_sided[i]}
         if self.hessian is not None:
             out["hessian"] = {
                 n: {p: {r: num(self.hessian[i, j, k]) for k, r in enumerate(self.params)}
@@ -336,7 +352,7 @@ def _reaction_expression(eq: Equilibrium, F):
 
 def _closed_form_function(eq: Equilibrium, crit: Criterion, idx: tuple[int, ...],
                           hessian: bool) -> tuple[list[str], ca.Function]:
-    key = (id(eq), crit.name, tuple(sorted(crit.params.items(), key=str)), idx, hessian)
+    key = (id(eq), crit.name, repr(sorted(crit.params.items(), key=str)), idx, hessian)
     hit = _FUNCS.get(key)
     if hit is not None and hit[0] is eq:
         _FUNCS.move_to_end(key)
@@ -384,6 +400,10 @@ _PROVIDERS: dict[str, Any] = {}
 def _differentiate(eq, crit, p, idx, hessian):
     if crit.forces_expression(eq) is not None:
         return _closed_form(eq, crit, p, idx, hessian)
+    if "optimisation" not in _PROVIDERS:
+        from .sensitivity_opt import optimisation_derivatives
+
+        _PROVIDERS["optimisation"] = optimisation_derivatives
     for provider in _PROVIDERS.values():
         res = provider(eq, crit, p, idx, hessian)
         if res is not None:
@@ -500,8 +520,9 @@ def superposition_table(model: str | Path | Model, criterion: str | Criterion = 
     ----------
     model, criterion, options
         As for :func:`sensitivity`.
-    plans : sequence of mappings
-        The combined plans (plan key -> value).
+    plans : sequence of mappings, or pandas.DataFrame
+        The combined plans (plan key -> value); a DataFrame has one row per plan and plan keys
+        as columns (other columns are ignored; a string index gives the labels).
     labels : sequence of str, optional
         A name per plan (default ``"dtr=5,drot=-2"`` style).
 
@@ -511,7 +532,8 @@ def superposition_table(model: str | Path | Model, criterion: str | Criterion = 
         One row per (plan, muscle): ``plan``, ``muscle``, the plan values, ``F0``, ``full``,
         ``summed``, ``linear``, ``quadratic`` (changes, N), ``err_summed``, ``err_linear``,
         ``err_quadratic`` (estimate - full, N), ``cross_terms`` (the mixed second-order terms,
-        N) and ``full_pct`` (100 full / F0).
+        N), ``full_pct`` (100 full / F0) and the three errors in percent of ``F0``
+        (``err_summed_pct``, ``err_linear_pct``, ``err_quadratic_pct``).
     """
     import pandas as pd
 
@@ -520,6 +542,12 @@ def superposition_table(model: str | Path | Model, criterion: str | Criterion = 
     m = load_model(model)
     crit = make_criterion(criterion, **dict(options or {})) if not isinstance(
         criterion, Criterion) else criterion
+    if hasattr(plans, "iterrows"):  # a DataFrame of plans (one row per case)
+        frame = plans
+        if labels is None and frame.index.dtype == object:
+            labels = [str(i) for i in frame.index]
+        plans = [{k: float(v) for k, v in row.items() if k in PLAN_KEYS}
+                 for _, row in frame.iterrows()]
     plans = [dict(pl) for pl in plans]
     keys = [k for k in PLAN_KEYS if any(abs(pl.get(k, 0.0)) > 0 for pl in plans)]
     if not keys:
@@ -550,5 +578,8 @@ def superposition_table(model: str | Path | Model, criterion: str | Criterion = 
                          "F0": F0[i], "full": full[i], "summed": summed[i], "linear": lin[i],
                          "quadratic": quad[i], "err_summed": summed[i] - full[i],
                          "err_linear": lin[i] - full[i], "err_quadratic": quad[i] - full[i],
-                         "cross_terms": 0.5 * off[i], "full_pct": 100.0 * full[i] / F0[i]})
+                         "cross_terms": 0.5 * off[i], "full_pct": 100.0 * full[i] / F0[i],
+                         "err_summed_pct": 100.0 * (summed[i] - full[i]) / F0[i],
+                         "err_linear_pct": 100.0 * (lin[i] - full[i]) / F0[i],
+                         "err_quadratic_pct": 100.0 * (quad[i] - full[i]) / F0[i]})
     return pd.DataFrame(rows)

@@ -22,3 +22,15 @@ REFERENCE_LENGTH_MM = 100.0
 IMPLAUSIBLE_EXTENT_MM = 5.0
 #: Unit vectors in ``[frame]`` must be unit and orthogonal to this tolerance (after normalising).
 FRAME_ORTHOGONALITY = 1e-3
+#: Sensitivities of optimisation criteria: an inequality row within this (relative to the largest
+#: force, min 1 N) of zero is active.
+SENSITIVITY_ACTIVE_RTOL = 1e-7
+#: An active inequality whose multiplier is below this (relative to the largest multiplier, min 1)
+#: is degenerate: the derivative is one-sided there.
+SENSITIVITY_DEGENERATE_RTOL = 1e-7
+#: Relative stationarity residual on the identified active set above which a warning is given.
+SENSITIVITY_STATIONARITY_RTOL = 1e-6
+#: Reciprocal condition number below which the active-set KKT matrix counts as singular.
+SENSITIVITY_SINGULAR_RCOND = 1e-12
+#: At most this many degenerate constraints are resolved into left/right derivatives (2^n systems).
+SENSITIVITY_MAX_DEGENERATE = 8
