@@ -85,7 +85,8 @@ def _active_set(form, rows, xs, p, scale):
         (e[0] - ca.norm_2(e[1:])) if k == "soc" else e for k, e, _, _ in rows])])(xs, p)
     vals = np.asarray(vals, float).ravel()
     atol = tol.SENSITIVITY_ACTIVE_RTOL * scale
-    active, exprs, apex = [], [], []
+    near_tol = tol.SENSITIVITY_NEAR_ACTIVE_RTOL * scale
+    active, exprs, apex, near = [], [], [], []
     for i, ((kind, e, _, _), v) in enumerate(zip(rows, vals, strict=True)):
         if kind == "zero":
             active.append(i)
@@ -93,6 +94,8 @@ def _active_set(form, rows, xs, p, scale):
         elif kind == "nonneg" and v <= atol:
             active.append(i)
             exprs.append(e)
+        elif kind == "nonneg" and v <= near_tol:
+            near.append(i)
         elif kind == "soc" and v <= atol:
             vnorm = float(np.linalg.norm(np.asarray(ca.Function("v", [x, form.p], [e[1:]])(
                 xs, p), float)))
@@ -101,7 +104,12 @@ def _active_set(form, rows, xs, p, scale):
             else:
                 active.append(i)
                 exprs.append(e[0] - ca.norm_2(e[1:]))
-    return active, exprs, apex
+    # rows barely off their bound (an interior-point solver approaches a degenerate bound only
+    # to ~sqrt of its tolerance) come last; their multipliers decide what they are
+    for i in near:
+        active.append(i)
+        exprs.append(rows[i][1])
+    return active, exprs, apex, set(near)
 
 
 def _independent(J: np.ndarray, order: list[int]) -> list[int]:
@@ -114,6 +122,203 @@ def _independent(J: np.ndarray, order: list[int]) -> list[int]:
     return keep
 
 
+class _Analysis:
+    """Active set, multipliers and KKT matrices of ``form`` at ``xs`` (see module docstring)."""
+
+    def __init__(self, eq, form, xs, p, idx, *, quiet_dependent: bool = False):
+        self.eq, self.form, self.xs, self.p, self.idx = eq, form, xs, p, idx
+        self.warnings: list[str] = []
+        x, P = form.x, form.p
+        nx, q = form.nx, len(idx)
+        self.psel = ca.vertcat(*[P[i] for i in idx])
+        scale = max(1.0, float(np.abs(xs[list(form.force_index)]).max(initial=0.0)))
+        rows = self.rows = _rows(form)
+        active, exprs, self.apex, near = _active_set(form, rows, xs, p, scale)
+        gS = ca.vertcat(*exprs) if exprs else ca.SX(0, 1)
+        grad = ca.gradient(form.objective, x)
+        JS = np.asarray(ca.Function("J", [x, P], [ca.jacobian(gS, x)])(xs, p),
+                        float).reshape(len(active), nx)
+        gvec = np.asarray(ca.Function("g", [x, P], [grad])(xs, p), float).ravel()
+        eq_rows = [k for k, i in enumerate(active) if rows[i][0] == "zero"]
+        in_rows = [k for k, i in enumerate(active) if rows[i][0] != "zero"]
+        keep = _independent(JS, eq_rows + in_rows)
+        dropped = sorted(set(range(len(active))) - set(keep))
+        if dropped and not quiet_dependent:
+            self.warnings.append(
+                "linearly dependent active constraints ("
+                + ", ".join(f"{rows[active[k]][2]}:{rows[active[k]][3]}" for k in dropped)
+                + ") were set aside: the multipliers are not unique there")
+        dexprs = [exprs[k] for k in dropped]
+        self.dropped_labels = [f"{rows[active[k]][2]}:{rows[active[k]][3]}" for k in dropped]
+        if dexprs:
+            gd = ca.vertcat(*dexprs)
+            Jd, gPd = ca.Function("Jd", [x, P], [ca.jacobian(gd, x), ca.jacobian(
+                gd, self.psel)])(xs, p)
+            self.Jd = np.asarray(Jd, float).reshape(len(dexprs), nx)
+            self.gPd = np.asarray(gPd, float).reshape(len(dexprs), q)
+        else:
+            self.Jd, self.gPd = np.zeros((0, nx)), np.zeros((0, q))
+        self.broken: list[int] = []
+        self.active = active = [active[k] for k in keep]
+        self.exprs = [exprs[k] for k in keep]
+        gS = ca.vertcat(*self.exprs) if keep else ca.SX(0, 1)
+        JS = self.JS = JS[keep]
+        lam = (np.linalg.lstsq(JS.T, gvec, rcond=None)[0] if keep else np.zeros(0))
+        self.lam = lam
+        lam_scale = max(1.0, float(np.abs(lam).max(initial=0.0)),
+                        float(np.abs(gvec).max(initial=0.0)))
+        dtol = tol.SENSITIVITY_DEGENERATE_RTOL * lam_scale
+        pulled = [k for k, i in enumerate(active) if i in near and lam[k] < -dtol]
+        if pulled:  # near a bound but pulled away from it: inactive after all
+            keep2 = [k for k in range(len(active)) if k not in pulled]
+            active = [active[k] for k in keep2]
+            self.exprs = [self.exprs[k] for k in keep2]
+            gS = ca.vertcat(*self.exprs) if keep2 else ca.SX(0, 1)
+            JS = self.JS = JS[keep2]
+            lam = self.lam = (np.linalg.lstsq(JS.T, gvec, rcond=None)[0] if keep2
+                              else np.zeros(0))
+        self.active = active
+        self.stationarity = float(np.linalg.norm(gvec - JS.T @ lam, np.inf)) / (
+            1.0 + float(np.linalg.norm(gvec, np.inf)))
+        if self.stationarity > tol.SENSITIVITY_STATIONARITY_RTOL:
+            self.warnings.append(
+                f"stationarity on the identified active set is only met to "
+                f"{self.stationarity:.1e} (relative): the active set may be misread and the "
+                "derivative wrong")
+        bad = [k for k, i in enumerate(active) if rows[i][0] != "zero" and i not in near
+               and lam[k] < -1e3 * dtol]
+        if bad:
+            self.warnings.append("negative multiplier on active constraint(s) "
+                                 + ", ".join(self.label(k) for k in bad)
+                                 + ": the solution may not be optimal to full accuracy")
+        self.degenerate = [k for k, i in enumerate(active) if rows[i][0] != "zero"
+                           and abs(lam[k]) <= dtol]
+        lsym = ca.SX.sym("lam", len(active))
+        self.Rz = ca.vertcat(grad - ca.jtimes(gS, x, lsym, True), gS)
+        self.z = ca.vertcat(x, lsym)
+        self.V, self.rnames = _output_expression(eq, form)
+        fun = ca.Function("kkt", [x, lsym, P], [
+            ca.jacobian(self.Rz, self.z), ca.jacobian(self.Rz, self.psel),
+            ca.jacobian(self.V, x), ca.jacobian(self.V, self.psel), self.V,
+            ca.jacobian(gS, self.psel)])
+        K, B, Vx, Vp, V0, gP = (np.asarray(v, float) for v in fun(xs, lam, p))
+        self.K, self.B = K, B.reshape(-1, q)
+        self.Vx, self.Vp = Vx, Vp.reshape(-1, q)
+        self.gP = gP.reshape(len(active), q)
+        self.V0 = V0.ravel()
+        self.singular = self.solve_with(self.degenerate) is None
+
+    def label(self, k: int) -> str:
+        i = self.active[k]
+        return f"{self.rows[i][2]}:{self.rows[i][3]}"
+
+    def solve_with(self, kept):
+        """dx/dp, dlam/dp with only the degenerate rows in ``kept`` (others released)."""
+        nx, na = self.form.nx, len(self.active)
+        drop = [k for k in self.degenerate if k not in kept]
+        ii = list(range(nx)) + [nx + k for k in range(na) if k not in drop]
+        Ks = self.K[np.ix_(ii, ii)]
+        if Ks.size and np.linalg.cond(Ks) > 1.0 / tol.SENSITIVITY_SINGULAR_RCOND:
+            return None
+        dz = -np.linalg.solve(Ks, self.B[ii])
+        dl = np.zeros((na, len(self.idx)))
+        dl[[k for k in range(na) if k not in drop]] = dz[nx:]
+        return dz[:nx], dl
+
+    def jacobians(self):
+        """(right, left) derivatives of the outputs V = (forces, reactions), (nv, q) each."""
+        q = len(self.idx)
+        nv = len(self.V0)
+        plus = np.full((nv, q), np.nan)
+        minus = np.full((nv, q), np.nan)
+        deg = self.degenerate
+        if not deg:
+            s = self.solve_with([])
+            if s is not None:
+                plus = minus = self.Vx @ s[0] + self.Vp
+                # the dependent active rows set aside must stay satisfied along the solution;
+                # if a parameter breaks that structure (e.g. splits a tie) there is no
+                # derivative along it
+                rate = self.Jd @ s[0] + self.gPd
+                atol = tol.SENSITIVITY_DEGENERATE_RTOL * max(1.0, float(np.abs(self.B).max()))
+                self.broken = [j for j in range(q) if np.any(np.abs(rate[:, j]) > atol)]
+                if self.broken:
+                    plus = plus.copy()
+                    plus[:, self.broken] = np.nan
+                    minus = plus
+            return plus, minus
+        if len(deg) > tol.SENSITIVITY_MAX_DEGENERATE:
+            self.warnings.append(f"{len(deg)} degenerate active constraints: too many "
+                                 "combinations to resolve the one-sided derivatives")
+            return plus, minus
+        sols = {}
+        for r_ in range(len(deg) + 1):
+            for kept in itertools.combinations(deg, len(deg) - r_):
+                sols[kept] = self.solve_with(list(kept))
+        atol = tol.SENSITIVITY_DEGENERATE_RTOL * max(1.0, float(np.abs(self.B).max()))
+        for j in range(q):
+            for sign, target in ((1.0, plus), (-1.0, minus)):
+                for kept, s in sols.items():
+                    if s is None:
+                        continue
+                    dx, dl = s
+                    ok = all(sign * dl[k, j] >= -atol for k in kept) and all(
+                        sign * (self.JS[k] @ dx[:, j] + self.gP[k, j]) >= -atol
+                        for k in deg if k not in kept)
+                    if ok:
+                        target[:, j] = self.Vx @ dx[:, j] + self.Vp[:, j]
+                        break
+        return plus, minus
+
+
+def _lexicographic(form, a: _Analysis):
+    """The tie-break stage as a formulation: minimise |F|^2 over the optimal set.
+
+    The optimal set of the convex first stage near ``x^`` is
+    ``{x : g_E = 0, g_i = 0 for rows with lambda_i > 0, grad f(x) = J_+^T mu, other rows >= 0}``
+    (``mu`` are new variables, the first-stage multipliers of the strongly active rows), so the
+    minimum-norm solution is a smooth function of ``p`` while that structure holds.
+    """
+    from .formulation import Block, Formulation
+
+    x = form.x
+    strong = [k for k in range(len(a.active)) if k not in a.degenerate
+              and a.rows[a.active[k]][0] != "zero"]
+    mu = ca.SX.sym("mu", len(strong))
+    eqs = [e for k, e in enumerate(a.exprs) if a.rows[a.active[k]][0] == "zero"]
+    gplus = ca.vertcat(*[a.exprs[k] for k in strong]) if strong else ca.SX(0, 1)
+    grad = ca.gradient(form.objective, x)
+    stat = grad - (ca.jtimes(gplus, x, mu, True) if strong else 0)
+    # the equality multipliers are free: project them out by adding them as variables too
+    ne = len(eqs)
+    nu = ca.SX.sym("nu", ne)
+    gE = ca.vertcat(*eqs) if eqs else ca.SX(0, 1)
+    if ne:
+        stat = stat - ca.jtimes(gE, x, nu, True)
+    blocks = [Block("zero", gE, "equilibrium"),
+              Block("zero", gplus, "face", tuple(a.label(k) for k in strong)),
+              Block("zero", stat, "face", tuple(f"optimality in {v}"
+                                                for v in form.variable_names))]
+    # every first-stage inequality row stays a constraint (weakly active or inactive ones)
+    others = [(kind, e, g_, lab) for i, (kind, e, g_, lab) in enumerate(a.rows)
+              if kind == "nonneg" and i not in {a.active[k] for k in strong}]
+    for kind, e, g_, lab in others:
+        blocks.append(Block(kind, ca.vec(e), g_, (lab,)))
+    blocks.append(Block("nonneg", mu, "face_multipliers"))
+    F = x[list(form.force_index)]
+    x2 = ca.vertcat(x, mu, nu)
+    form2 = Formulation(criterion=form.criterion + " (tie-break)", x=x2, p=form.p,
+                        objective=ca.sumsqr(F), blocks=tuple(blocks),
+                        force_index=form.force_index, reaction_index=form.reaction_index,
+                        x0=ca.vertcat(form.x0, ca.SX.zeros(len(strong) + ne)),
+                        variable_names=form.variable_names
+                        + tuple(f"mu{k}" for k in range(len(strong)))
+                        + tuple(f"nu{k}" for k in range(ne)))
+    lam_E = [a.lam[k] for k in range(len(a.active)) if a.rows[a.active[k]][0] == "zero"]
+    xs2 = np.concatenate([a.xs, [a.lam[k] for k in strong], lam_E])
+    return form2, xs2
+
+
 def optimisation_derivatives(eq, crit, p, idx, hessian):
     """Derivative provider for criteria with ``formulate`` (see the module docstring).
 
@@ -124,166 +329,88 @@ def optimisation_derivatives(eq, crit, p, idx, hessian):
         return None
     form = crit.formulate(eq)
     backend = crit.backend_for(form)
-    prob = crit.compiled(eq, form)
-    sol = prob.solve(p)
-    if sol.status not in ("optimal", "optimal_inaccurate") or not np.all(np.isfinite(sol.x)):
+    res = crit.solve(eq, p)
+    if not res.success:
         raise SolverError(f"criterion {crit.name!r}: the solve at the point of "
-                          f"differentiation ended with status {sol.status!r} "
-                          f"({sol.native_status}); no derivative can be computed there")
+                          f"differentiation ended with status {res.status!r} "
+                          f"({' '.join(res.message.split())}); no derivative there")
+    variables = res.info.get("variables")
+    if variables is not None and len(variables) == form.nx:
+        xs = np.array(list(variables.values()), float)
+    else:  # pragma: no cover - a criterion whose solve does not report its variables
+        xs = np.asarray(crit.compiled(eq, form).solve(p).x, float)
     warnings = []
-    if sol.status == "optimal_inaccurate":
+    if res.status == "optimal_inaccurate":
         warnings.append("the solve at the point was flagged optimal_inaccurate; derivatives "
                         "inherit its accuracy")
-    xs = np.asarray(sol.x, float)
-    x, P = form.x, form.p
-    nx, q = form.nx, len(idx)
+    a = _Analysis(eq, form, xs, p, idx)
+    info = {"backend": backend.name, "stationarity_residual": a.stationarity,
+            "active_constraints": [a.label(k) for k in range(len(a.active))
+                                   if a.rows[a.active[k]][0] != "zero"]}
+    method = "kkt_active_set"
+    if a.singular and not a.degenerate and res.info.get("tie_break") == "min_norm":
+        form2, xs2 = _lexicographic(form, a)
+        a2 = _Analysis(eq, form2, xs2, p, idx, quiet_dependent=True)
+        warnings += a.warnings
+        info["tie_break_stage"] = True
+        info["stage2_stationarity_residual"] = a2.stationarity
+        a = a2
+        method = "kkt_tie_break"
+    warnings += a.warnings
+    info["degenerate_constraints"] = [a.label(k) for k in a.degenerate]
+    plus, minus = a.jacobians()
     n = eq.n_muscles
-    psel = ca.vertcat(*[P[i] for i in idx])
-    scale = max(1.0, float(np.abs(xs[list(form.force_index)]).max(initial=0.0)))
-
-    rows = _rows(form)
-    active, exprs, apex = _active_set(form, rows, xs, p, scale)
-    gS = ca.vertcat(*exprs) if exprs else ca.SX(0, 1)
-    f = form.objective
-    grad = ca.gradient(f, x)
-    JS = np.asarray(ca.Function("J", [x, P], [ca.jacobian(gS, x)])(xs, p), float).reshape(
-        len(active), nx)
-    gvec = np.asarray(ca.Function("g", [x, P], [grad])(xs, p), float).ravel()
-
-    # independent active rows: equalities first
-    eq_rows = [k for k, i in enumerate(active) if rows[i][0] == "zero"]
-    in_rows = [k for k, i in enumerate(active) if rows[i][0] != "zero"]
-    keep = _independent(JS, eq_rows + in_rows)
-    dropped = sorted(set(range(len(active))) - set(keep))
-    if dropped:
-        warnings.append("linearly dependent active constraints ("
-                        + ", ".join(f"{rows[active[k]][2]}:{rows[active[k]][3]}"
-                                    for k in dropped)
-                        + ") were set aside: the multipliers are not unique there")
-    active = [active[k] for k in keep]
-    gS = ca.vertcat(*[exprs[k] for k in keep]) if keep else ca.SX(0, 1)
-    JS = JS[keep]
-    lam, *_ = np.linalg.lstsq(JS.T, gvec, rcond=None) if keep else (np.zeros(0),)
-    stat = float(np.linalg.norm(gvec - JS.T @ lam, np.inf)) / (1.0 + float(
-        np.linalg.norm(gvec, np.inf)))
-    if stat > tol.SENSITIVITY_STATIONARITY_RTOL:
-        warnings.append(f"stationarity on the identified active set is only met to {stat:.1e} "
-                        "(relative): the active set may be misread and the derivative wrong")
-    lam_scale = max(1.0, float(np.abs(lam).max(initial=0.0)))
-    degenerate = [k for k, i in enumerate(active) if rows[i][0] != "zero"
-                  and lam[k] <= tol.SENSITIVITY_DEGENERATE_RTOL * lam_scale]
-
-    # KKT system on the active set
-    lsym = ca.SX.sym("lam", len(active))
-    Rz = ca.vertcat(grad - ca.jtimes(gS, x, lsym, True), gS)
-    z = ca.vertcat(x, lsym)
-    V, rnames = _output_expression(eq, form)
-    fun = ca.Function("kkt", [x, lsym, P], [ca.jacobian(Rz, z), ca.jacobian(Rz, psel),
-                                           ca.jacobian(V, x), ca.jacobian(V, psel), V,
-                                           ca.jacobian(gS, psel)])
-    K, B, Vx, Vp, V0, gP = (np.asarray(v, float) for v in fun(xs, lam, p))
-    B = B.reshape(-1, q)
-    Vp = Vp.reshape(-1, q)
-    gP = gP.reshape(len(active), q)
-    V0 = V0.ravel()
-    na = len(active)
-
-    def solve_with(kept: list[int]):
-        """dx/dp, dlam/dp with only the degenerate rows in ``kept`` (others released)."""
-        drop = [k for k in degenerate if k not in kept]
-        zi = list(range(nx)) + [nx + k for k in range(na) if k not in drop]
-        ri = list(range(nx)) + [nx + k for k in range(na) if k not in drop]
-        Ks = K[np.ix_(ri, zi)]
-        if np.linalg.cond(Ks) > 1.0 / tol.SENSITIVITY_SINGULAR_RCOND:
-            return None
-        dz = -np.linalg.solve(Ks, B[ri])
-        dx = dz[:nx]
-        dl = np.zeros((na, q))
-        dl[[k for k in range(na) if k not in drop]] = dz[nx:]
-        return dx, dl
-
-    def released_rate(k, dx):
-        # d g_k / dp_j for a released row (moves into the feasible side if >= 0)
-        return JS[k] @ dx + gP[k]
-
-    info = {"active_constraints": [f"{rows[i][2]}:{rows[i][3]}" for i in active
-                                   if rows[i][0] != "zero"],
-            "degenerate_constraints": [f"{rows[active[k]][2]}:{rows[active[k]][3]}"
-                                       for k in degenerate],
-            "stationarity_residual": stat, "backend": backend.name}
-    full = solve_with(degenerate)
-    nonunique = full is None
-    if apex:
+    if a.broken:
+        names = ", ".join(eq.p_names[idx[j]] for j in a.broken)
+        warnings.append(f"changing {names} breaks the structure of the optimum (dependent "
+                        f"active constraints {', '.join(a.dropped_labels)}: e.g. a tie between "
+                        "muscles is split), so the solution is not differentiable along it "
+                        "(NaN in those columns)")
+    if a.singular and not a.degenerate:
+        warnings.append("the KKT matrix on the active set is singular: the solution is not "
+                        "differentiable here (non-unique optimum without a tie-break, or a "
+                        "kink); the Jacobian is NaN")
+    if a.apex:
         warnings.append("a friction cone sits at its apex (zero reaction): the derivative is "
                         "not defined there")
-    jac_plus = np.full((len(V0), q), np.nan)
-    jac_minus = np.full((len(V0), q), np.nan)
-    if not degenerate and full is not None:
-        jac_plus = jac_minus = Vx @ full[0] + Vp
-    elif degenerate and len(degenerate) <= tol.SENSITIVITY_MAX_DEGENERATE:
-        sols = {}
-        for r_ in range(len(degenerate) + 1):
-            for kept in itertools.combinations(degenerate, len(degenerate) - r_):
-                sols[kept] = solve_with(list(kept))
-        atol = tol.SENSITIVITY_DEGENERATE_RTOL * max(1.0, float(np.abs(B).max()))
-        for j in range(q):
-            for sign, target in ((1.0, jac_plus), (-1.0, jac_minus)):
-                for kept, s in sols.items():
-                    if s is None:
-                        continue
-                    dx, dl = s
-                    ok = all(sign * dl[k, j] >= -atol for k in kept) and all(
-                        sign * released_rate(k, dx)[j] >= -atol
-                        for k in degenerate if k not in kept)
-                    if ok:
-                        target[:, j] = Vx @ dx[:, j] + Vp[:, j]
-                        break
-    elif degenerate:
-        warnings.append(f"{len(degenerate)} degenerate active constraints: too many "
-                        "combinations to resolve the one-sided derivatives")
-    if nonunique and not degenerate:
-        warnings.append("the KKT matrix on the active set is singular: the optimum is not "
-                        "unique (or not strictly a minimum) in the decision variables, so the "
-                        "solution is not differentiable here")
-    same = np.isclose(jac_plus, jac_minus, rtol=1e-7, atol=1e-9)
-    J = np.where(same, jac_plus, np.nan)
+    same = np.isclose(plus, minus, rtol=1e-7, atol=1e-9)
+    J = np.where(same, plus, np.nan)
     one_sided = np.zeros(n, bool)
     one_sided_params = {}
-    muscles = list(eq.model.muscles)
-    deg_labels = {rows[active[k]][3] for k in degenerate}
-    for i, m in enumerate(muscles):
-        diff = [eq.p_names[idx[j]] for j in range(q) if not same[i, j]]
-        if diff or m in deg_labels:
-            one_sided[i] = bool(degenerate) or bool(apex)
+    deg_labels = {a.rows[a.active[k]][3] for k in a.degenerate}
+    for i, m in enumerate(eq.model.muscles):
+        diff = [eq.p_names[idx[j]] for j in range(len(idx))
+                if not same[i, j] and np.isfinite(plus[i, j]) and np.isfinite(minus[i, j])]
+        if diff or (m in deg_labels):
+            one_sided[i] = True
             if diff:
                 one_sided_params[m] = tuple(diff)
-    if degenerate:
+    if a.degenerate:
         warnings.append("degenerate active set (" + ", ".join(info["degenerate_constraints"])
-                        + "): derivatives are one-sided where the left and right values "
-                        "differ (NaN in the Jacobian; see jacobian_plus / jacobian_minus)")
-
-    method = "kkt_active_set"
-    if backend.name == "ipopt" and form.eliminated:
-        Jn = _nlpsol_jacobian(eq, form, xs, p, idx, prob)
+                        + "): where the right and left derivatives differ the Jacobian is NaN "
+                        "(see jacobian_plus / jacobian_minus)")
+    if backend.name == "ipopt" and form.eliminated and method == "kkt_active_set":
+        Jn = _nlpsol_jacobian(eq, form, xs, p, idx)
         if Jn is not None:
             info["nlpsol_vs_kkt"] = float(np.nanmax(np.abs(Jn - J), initial=0.0))
             method = "nlpsol_parametric"
             J = np.where(np.isnan(J), np.nan, Jn)
-
-    out = {"forces": V0[:n], "jacobian": J[:n], "reactions": V0[n:],
-           "reaction_jacobian": J[n:], "reaction_names": rnames, "method": method,
+    out = {"forces": np.asarray(res.x, float), "jacobian": J[:n], "reactions": a.V0[n:],
+           "reaction_jacobian": J[n:], "reaction_names": a.rnames, "method": method,
            "one_sided": one_sided, "one_sided_params": one_sided_params,
            "warnings": warnings, "info": info}
-    if degenerate:
-        out["jacobian_plus"] = jac_plus[:n]
-        out["jacobian_minus"] = jac_minus[:n]
+    if a.degenerate:
+        out["jacobian_plus"] = plus[:n]
+        out["jacobian_minus"] = minus[:n]
     if hessian:
-        Hs = _kkt_hessian(eq, form, Rz, z, V, xs, lam, p, idx) if full is not None else None
+        Hs = None
+        if not a.singular and not a.degenerate:
+            Hs = _kkt_hessian(eq, a.form, a.Rz, a.z, a.V, a.xs, a.lam, p, idx)
         if Hs is None:
-            Hs = np.full((len(V0), q, q), np.nan)
+            Hs = np.full((len(a.V0), len(idx), len(idx)), np.nan)
+            if a.degenerate:
+                warnings.append("no Hessian at a degenerate active set (NaN)")
         Hs[np.isnan(J)] = np.nan
-        if degenerate:
-            Hs[np.concatenate([one_sided, np.zeros(len(V0) - n, bool)])] = np.nan
         out["hessian"], out["reaction_hessian"] = Hs[:n], Hs[n:]
     return out
 
@@ -315,7 +442,7 @@ def _kkt_hessian(eq, form, Rz, z, V, xs, lam, p, idx):
     return Hv.reshape(q, nv, q).transpose(1, 0, 2)
 
 
-def _nlpsol_jacobian(eq, form, xs, p, idx, prob):
+def _nlpsol_jacobian(eq, form, xs, p, idx):
     """Parametric sensitivity of an Ipopt solve (casadi nlpsol, clip_inactive_lam)."""
     from .backends import IPOPT_OPTIONS
 

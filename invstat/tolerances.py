@@ -30,9 +30,14 @@ NONUNIQUE_RTOL = 1e-6
 #: Sensitivities of optimisation criteria: an inequality row within this (relative to the largest
 #: force, min 1 N) of zero is active.
 SENSITIVITY_ACTIVE_RTOL = 1e-7
-#: An active inequality whose multiplier is below this (relative to the largest multiplier, min 1)
-#: is degenerate: the derivative is one-sided there.
-SENSITIVITY_DEGENERATE_RTOL = 1e-7
+#: Rows within this (same scale) of zero are "near-active": an interior-point solver reaches a
+#: degenerate bound only to ~sqrt of its tolerance; their multiplier decides (zero: degenerate,
+#: positive: active, negative: inactive).
+SENSITIVITY_NEAR_ACTIVE_RTOL = 1e-4
+#: An active inequality whose multiplier is below this (relative to the largest multiplier or
+#: objective gradient entry, min 1) is degenerate: the derivative is one-sided there. Interior-
+#: point solvers leave both slack and multiplier at ~sqrt(tolerance) at such a point.
+SENSITIVITY_DEGENERATE_RTOL = 1e-4
 #: Relative stationarity residual on the identified active set above which a warning is given.
 SENSITIVITY_STATIONARITY_RTOL = 1e-6
 #: Reciprocal condition number below which the active-set KKT matrix counts as singular.
