@@ -739,12 +739,25 @@ class CriterionComparison:
         return pd.concat({n: s.table3 for n, s in self.studies.items()},
                          names=["criterion"])
 
-    def spread(self) -> pd.DataFrame:
+    def full_recruitment(self) -> list[str]:
+        """Criteria that recruit every muscle at state 0 (every percentage change defined)."""
+        return [n for n, s in self.studies.items() if s.table3.notna().all().all()]
+
+    def spread(self, criteria: Sequence[str] | None = None) -> pd.DataFrame:
         """Max - min over criteria of the percentage change (percentage points), per
-        displacement and muscle: how much the criteria disagree about each change."""
+        displacement and muscle: how much the criteria disagree about each change.
+
+        Parameters
+        ----------
+        criteria : sequence of str, optional
+            Restrict to these criteria (e.g. :meth:`full_recruitment`); default all that ran.
+            Undefined changes (unrecruited muscles) are left out of the max and min.
+        """
         t = self.long_table()
         if t.empty:
             return t
+        if criteria is not None:
+            t = t[t.index.get_level_values("criterion").isin(list(criteria))]
         g = t.groupby(level=["parameter", "value"], sort=False)
         return g.max() - g.min()
 
@@ -756,6 +769,11 @@ class CriterionComparison:
             row = {f"max_abs_pct_{k}": float(v) for k, v in ex["max_abs_pct"].items()}
             for g, v in s.max_error_pct.items():
                 row[f"superposition_max_pct_{g}"] = v
+            absn = (s.estimate - s.full).abs()
+            for g in dict.fromkeys(s.combinations["kind"]):
+                sel = (s.combinations["kind"] == g).to_numpy()
+                row[f"superposition_max_N_{g}"] = float(np.nanmax(absn[sel].to_numpy()))
+            row["recruits_every_muscle"] = bool(s.table3.notna().all().all())
             row["agrees_with_paper"] = s.agrees_with_paper
             rows[name] = row
         return pd.DataFrame(rows).T.rename_axis("criterion")
@@ -766,8 +784,15 @@ class CriterionComparison:
         if self.studies:
             sp = self.spread()
             by = sp.groupby(level="parameter", sort=False).max().max(axis=1)
-            lines.append("largest disagreement between criteria (percentage points):")
-            lines.extend(f"  {k:12s} {v:8.2f}" for k, v in by.items())
+            full = self.full_recruitment()
+            byf = (self.spread(full).groupby(level="parameter", sort=False).max().max(axis=1)
+                   if len(full) > 1 else None)
+            lines.append("largest disagreement between criteria (percentage points): all"
+                         + (f" | the {len(full)} recruiting every muscle ({', '.join(full)})"
+                            if byf is not None else ""))
+            for k, v in by.items():
+                lines.append(f"  {k:12s} {v:8.2f}"
+                             + (f" | {byf[k]:8.2f}" if byf is not None else ""))
             for name, s in self.studies.items():
                 lines.append(f"  {name}: superposition max |error| "
                              + ", ".join(f"{g} {v:.3f} %" for g, v in s.max_error_pct.items())
@@ -793,6 +818,9 @@ class CriterionComparison:
                                 lambda p: self.long_table().to_csv(p, float_format="%.4f")))
         paths.append(write_with(cdir / "spread.csv",
                                 lambda p: self.spread().to_csv(p, float_format="%.4f")))
+        full = self.full_recruitment()
+        paths.append(write_with(cdir / "spread_full_recruitment.csv",
+                                lambda p: self.spread(full).to_csv(p, float_format="%.4f")))
         paths.append(write_with(cdir / "summary.csv",
                                 lambda p: self.summary_table().to_csv(p)))
         skipped = pd.DataFrame({"criterion": list(self.skipped),
