@@ -38,6 +38,7 @@ COMMANDS = {
     "criteria": "criteria",
     "calibrate": "calibrate",
     "sensitivity": "sensitivity",
+    "study": "study",
 }
 
 #: Result status -> exit code.

@@ -44,3 +44,6 @@ SENSITIVITY_STATIONARITY_RTOL = 1e-6
 SENSITIVITY_SINGULAR_RCOND = 1e-12
 #: At most this many degenerate constraints are resolved into left/right derivatives (2^n systems).
 SENSITIVITY_MAX_DEGENERATE = 8
+#: BSSO study: a force below this fraction of the largest force of its state counts as zero
+#: (an unrecruited muscle), so it has no percentage change or relative error (NaN).
+STUDY_ZERO_FORCE_RTOL = 1e-6
