@@ -5,7 +5,8 @@ five planned and five random plans) and each muscle, compare with the full re-so
 
 * the paper's estimate: the summed single-displacement differences ``sum_k [F(d_k) - F(0)]``;
 * the linear (Jacobian) estimate ``J d``;
-* the quadratic (Hessian) estimate ``J d + d^T H d / 2``.
+* the quadratic (Hessian) estimate ``J d + d^T H d / 2``;
+* the paper's sum corrected by the Hessian's cross terms ``sum_{j != k} d_j d_k H_jk / 2``.
 
 Writes the per-muscle table as CSV and prints a per-combination summary (max |error| in % of
 the preoperative force) as a Markdown table. Run::
@@ -32,7 +33,8 @@ def summary(df):
     out = g.agg(full_max=("full_pct", lambda s: float(np.abs(s).max())),
                 summed=("err_summed_pct", lambda s: float(np.abs(s).max())),
                 linear=("err_linear_pct", lambda s: float(np.abs(s).max())),
-                quadratic=("err_quadratic_pct", lambda s: float(np.abs(s).max())))
+                quadratic=("err_quadratic_pct", lambda s: float(np.abs(s).max())),
+                summed_cross=("err_summed_cross_pct", lambda s: float(np.abs(s).max())))
     return out
 
 
@@ -54,13 +56,13 @@ def main(argv=None) -> int:
     print(f"model {args.model}, criterion {args.criterion}, seed {args.seed}: max |error| over "
           "the 12 muscles, % of the preoperative force\n")
     print("| plan | kind | largest change | summed singles (paper) | linear J d | "
-          "quadratic J d + d'Hd/2 |")
-    print("|---|---|---:|---:|---:|---:|")
+          "quadratic J d + d'Hd/2 | summed + cross terms |")
+    print("|---|---|---:|---:|---:|---:|---:|")
     for plan, row in s.iterrows():
         print(f"| {plan} | {plans.loc[plan, 'kind']} | {row.full_max:.2f} | {row.summed:.3f} | "
-              f"{row.linear:.3f} | {row.quadratic:.3f} |")
+              f"{row.linear:.3f} | {row.quadratic:.3f} | {row.summed_cross:.3f} |")
     print(f"| all | | {s.full_max.max():.2f} | {s.summed.max():.3f} | {s.linear.max():.3f} | "
-          f"{s.quadratic.max():.3f} |")
+          f"{s.quadratic.max():.3f} | {s.summed_cross.max():.3f} |")
     return 0
 
 

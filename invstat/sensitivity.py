@@ -512,6 +512,7 @@ def superposition_table(model: str | Path | Model, criterion: str | Criterion = 
         summed     = sum_k [F(d_k e_k) - F(0)]                    (the paper's superposition)
         linear     = J d                                          (Jacobian at the nominal plan)
         quadratic  = J d + d^T H d / 2                            (Hessian at the nominal plan)
+        summed_cross = summed + sum_{j != k} d_j d_k H_jk / 2     (the paper's sum, corrected)
 
     and the errors of the three estimates against ``full``. The summed estimate keeps every
     single-key curve exactly and drops only the mixed terms ``d_j d_k H_jk`` (j != k).
@@ -530,10 +531,11 @@ def superposition_table(model: str | Path | Model, criterion: str | Criterion = 
     -------
     pandas.DataFrame
         One row per (plan, muscle): ``plan``, ``muscle``, the plan values, ``F0``, ``full``,
-        ``summed``, ``linear``, ``quadratic`` (changes, N), ``err_summed``, ``err_linear``,
-        ``err_quadratic`` (estimate - full, N), ``cross_terms`` (the mixed second-order terms,
-        N), ``full_pct`` (100 full / F0) and the three errors in percent of ``F0``
-        (``err_summed_pct``, ``err_linear_pct``, ``err_quadratic_pct``).
+        ``summed``, ``linear``, ``quadratic``, ``summed_cross`` (changes, N), ``err_summed``,
+        ``err_summed_cross``, ``err_linear``, ``err_quadratic`` (estimate - full, N),
+        ``cross_terms`` (the mixed second-order terms, N), ``full_pct`` (100 full / F0) and
+        the errors in percent of ``F0`` (``err_summed_pct``, ``err_summed_cross_pct``,
+        ``err_linear_pct``, ``err_quadratic_pct``).
     """
     import pandas as pd
 
@@ -544,7 +546,9 @@ def superposition_table(model: str | Path | Model, criterion: str | Criterion = 
         criterion, Criterion) else criterion
     if hasattr(plans, "iterrows"):  # a DataFrame of plans (one row per case)
         frame = plans
-        if labels is None and frame.index.dtype == object:
+        import pandas.api.types as ptypes
+
+        if labels is None and not ptypes.is_numeric_dtype(frame.index):
             labels = [str(i) for i in frame.index]
         plans = [{k: float(v) for k, v in row.items() if k in PLAN_KEYS}
                  for _, row in frame.iterrows()]
@@ -576,10 +580,14 @@ def superposition_table(model: str | Path | Model, criterion: str | Criterion = 
             rows.append({"plan": label, "muscle": name, **{k: float(pl.get(k, 0.0))
                                                            for k in keys},
                          "F0": F0[i], "full": full[i], "summed": summed[i], "linear": lin[i],
-                         "quadratic": quad[i], "err_summed": summed[i] - full[i],
+                         "quadratic": quad[i], "summed_cross": summed[i] + 0.5 * off[i],
+                         "err_summed": summed[i] - full[i],
+                         "err_summed_cross": summed[i] + 0.5 * off[i] - full[i],
                          "err_linear": lin[i] - full[i], "err_quadratic": quad[i] - full[i],
                          "cross_terms": 0.5 * off[i], "full_pct": 100.0 * full[i] / F0[i],
                          "err_summed_pct": 100.0 * (summed[i] - full[i]) / F0[i],
                          "err_linear_pct": 100.0 * (lin[i] - full[i]) / F0[i],
-                         "err_quadratic_pct": 100.0 * (quad[i] - full[i]) / F0[i]})
+                         "err_quadratic_pct": 100.0 * (quad[i] - full[i]) / F0[i],
+                         "err_summed_cross_pct": 100.0 * (summed[i] + 0.5 * off[i] - full[i])
+                         / F0[i]})
     return pd.DataFrame(rows)

@@ -222,3 +222,37 @@ def test_cli_errors(capsys):
     assert main(["sensitivity", "default", "--params", "bogus"]) == 2
     assert "unknown parameter 'bogus'" in capsys.readouterr().err
     assert main(["sensitivity", "default", "--params", " , "]) == 2
+
+
+def test_superposition_on_the_study_combinations(default):
+    from invstat.study import seeded_combinations
+
+    plans = seeded_combinations(2021)
+    df = superposition_table(default, "spring", plans)
+    assert list(dict.fromkeys(df.plan)) == list(plans.index)
+    worst = df[["err_summed_pct", "err_linear_pct", "err_quadratic_pct",
+                "err_summed_cross_pct"]].abs().max()
+    # measured (docs/sensitivity.md): summed 0.83 %, linear 1.44 %, quadratic 0.20 %,
+    # summed + cross terms 0.077 % of the preoperative force
+    assert worst.err_quadratic_pct < 0.5 * worst.err_summed_pct
+    assert worst.err_summed_cross_pct < 0.2 * worst.err_summed_pct
+    assert worst.err_quadratic_pct < 0.2 * worst.err_linear_pct
+    assert worst.err_summed_pct < 1.2  # the paper's own bound for its summation
+    np.testing.assert_allclose(df.err_summed_cross, df.err_summed + df.cross_terms)
+
+
+def test_superposition_example_writes_the_csv(tmp_path, capsys):
+    import runpy
+    from pathlib import Path
+
+    ex = runpy.run_path(str(Path(__file__).resolve().parents[1] / "examples"
+                            / "superposition_bsso.py"))
+    out = tmp_path / "sup.csv"
+    assert ex["main"](["--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "| all |" in text
+    import pandas as pd
+
+    df = pd.read_csv(out)
+    assert len(df) == 10 * 12
+    assert set(df.kind) == {"planned", "random"}
