@@ -15,6 +15,7 @@ from __future__ import annotations
 from . import tolerances
 from .api import solve
 from .calibrate import calibrate
+from .compare import Comparison, compare
 from .criterion import (
     Criterion,
     Option,
@@ -50,6 +51,7 @@ __all__ = [
     "PLAN_UNITS",
     "STATUSES",
     "Builder",
+    "Comparison",
     "Criterion",
     "Equilibrium",
     "Formulation",
@@ -70,6 +72,7 @@ __all__ = [
     "UnknownCriterionError",
     "available_criteria",
     "calibrate",
+    "compare",
     "equilibrium",
     "get_criterion",
     "is_bool",

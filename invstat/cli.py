@@ -39,6 +39,7 @@ COMMANDS = {
     "calibrate": "calibrate",
     "sensitivity": "sensitivity",
     "study": "study",
+    "compare": "compare",
 }
 
 #: Result status -> exit code.
