@@ -181,8 +181,11 @@ def test_one_sided_flag_in_the_cli(tmp_path, capsys):
     out = json.loads(capsys.readouterr().out)
     assert out["one_sided"] == {"z": ["muscles.z.insertion.y"]}
     assert main(["sensitivity", str(path), "-c", "min_force_squared", "--params",
-                 "muscles.z.insertion.y"]) == 0
+                 "muscles.z.insertion.y", "--out", str(tmp_path / "out")]) == 0
     assert "one-sided" in capsys.readouterr().out
+    assert (tmp_path / "out" / "jacobian.png").read_bytes()[:4] == b"\x89PNG"
+    saved = json.loads((tmp_path / "out" / "sensitivity.json").read_text())
+    assert saved["jacobian"]["z"]["muscles.z.insertion.y"] is None
 
 
 def test_min_force_tie_is_split_by_an_asymmetric_parameter(default):
