@@ -200,13 +200,52 @@ class _Analysis:
         fun = ca.Function("kkt", [x, lsym, P], [
             ca.jacobian(self.Rz, self.z), ca.jacobian(self.Rz, self.psel),
             ca.jacobian(self.V, x), ca.jacobian(self.V, self.psel), self.V,
-            ca.jacobian(gS, self.psel)])
-        K, B, Vx, Vp, V0, gP = (np.asarray(v, float) for v in fun(xs, lam, p))
+            ca.jacobian(gS, self.psel), self.Rz])
+        K, B, Vx, Vp, V0, gP, R0 = (np.asarray(v, float) for v in fun(xs, lam, p))
+        # polish: Newton on the KKT conditions of the identified active set removes the
+        # solver's own inaccuracy (e.g. ~sqrt(tol) at a degenerate bound, ~1e-7 with cones),
+        # kept only if it converges to a nearby point that still satisfies every inequality
+        polished = self._polish(fun, xs, lam, p, K, R0.ravel(), scale)
+        if polished is not None:
+            xs, lam = polished
+            self.xs, self.lam = xs, lam
+            K, B, Vx, Vp, V0, gP, R0 = (np.asarray(v, float) for v in fun(xs, lam, p))
         self.K, self.B = K, B.reshape(-1, q)
         self.Vx, self.Vp = Vx, Vp.reshape(-1, q)
         self.gP = gP.reshape(len(active), q)
         self.V0 = V0.ravel()
         self.singular = self.solve_with(self.degenerate) is None
+
+    def _polish(self, fun, xs, lam, p, K, R, scale):
+        nx = self.form.nx
+        z = np.concatenate([xs, lam])
+        z0 = z.copy()
+        r0 = float(np.linalg.norm(R, np.inf))
+        for _ in range(tol.SENSITIVITY_POLISH_ITERATIONS):
+            if float(np.linalg.norm(R, np.inf)) <= 1e-13 * scale:
+                break
+            try:
+                dz = np.linalg.lstsq(K, -R, rcond=None)[0]
+            except np.linalg.LinAlgError:  # pragma: no cover
+                return None
+            z = z + dz
+            out = fun(z[:nx], z[nx:], p)
+            K = np.asarray(out[0], float)
+            R = np.asarray(out[6], float).ravel()
+        if float(np.linalg.norm(R, np.inf)) > max(1e-10 * scale, r0):
+            return None
+        if float(np.abs(z[:nx] - z0[:nx]).max(initial=0.0)) > (
+                tol.SENSITIVITY_NEAR_ACTIVE_RTOL * scale):
+            return None
+        x = self.form.x
+        rows = [e if k_ == "nonneg" else e[0] - ca.norm_2(e[1:])
+                for k_, e, _, _ in self.rows if k_ != "zero"]
+        if rows:
+            v = np.asarray(ca.Function("ineq", [x, self.form.p], [ca.vertcat(*rows)])(
+                z[:nx], p), float).ravel()
+            if v.min() < -tol.SENSITIVITY_ACTIVE_RTOL * scale:
+                return None
+        return z[:nx], z[nx:]
 
     def label(self, k: int) -> str:
         i = self.active[k]

@@ -42,6 +42,8 @@ SENSITIVITY_DEGENERATE_RTOL = 1e-4
 SENSITIVITY_STATIONARITY_RTOL = 1e-6
 #: Reciprocal condition number below which the active-set KKT matrix counts as singular.
 SENSITIVITY_SINGULAR_RCOND = 1e-12
+#: Newton steps polishing the KKT point of the identified active set before differentiating.
+SENSITIVITY_POLISH_ITERATIONS = 5
 #: At most this many degenerate constraints are resolved into left/right derivatives (2^n systems).
 SENSITIVITY_MAX_DEGENERATE = 8
 #: BSSO study: a force below this fraction of the largest force of its state counts as zero

@@ -27,9 +27,12 @@ POINTS = [{}, {"dtr": 4.0, "drot": -2.0}]
 # through an LP/QP whose forces are pinned only by active constraints or a tie-break stage
 # with slack tolerances.FACE_RTOL = 1e-9 of the objective, so the re-solves carry ~1e-7
 # relative noise: measured max 5e-4, tolerance 2e-3. An error in the derivative itself (a
-# wrong active set, a missed term) is O(1) relative and fails both.
+# wrong active set, a missed term) is O(1) relative and fails both. Friction cones (SOC) are
+# solved to ~3e-7 relative stationarity only; that offset drifts smoothly with p and biases the
+# differences by ~1e-3 relative at any step (differences of KKT-polished re-solves agree with
+# the derivative to 1e-5): measured 2.7e-3, tolerance 6e-3.
 H = 1e-2
-SMOOTH, ROUGH = 2e-5, 2e-3
+SMOOTH, ROUGH, CONE = 2e-5, 2e-3, 6e-3
 CASES = [
     ("min_energy", {}, SMOOTH),
     ("min_force_squared", {}, SMOOTH),
@@ -41,6 +44,7 @@ CASES = [
     ("min_joint_reaction", {}, ROUGH),
     ("weighted", {}, ROUGH),
     ("min_force", {}, ROUGH),
+    ("min_joint_reaction", {"friction": 0.2}, CONE),
 ]
 
 
@@ -84,6 +88,8 @@ def test_jacobian_matches_central_differences(default, crit, opts, rtol, plan):
         checked += 1
     assert checked >= len(PARAMS) - 1
     assert not s.any_one_sided
+    if "friction" in opts:  # the cones are on their boundary: the smooth-cone row is used
+        assert any(c.startswith("friction:") for c in s.info["active_constraints"])
 
 
 @pytest.mark.parametrize("crit,opts", [("min_stress_cubed", {}), ("polynomial", {"p": 3})])
