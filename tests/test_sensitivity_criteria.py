@@ -88,7 +88,7 @@ def test_jacobian_matches_central_differences(default, crit, opts, rtol, plan):
         checked += 1
     assert checked >= len(PARAMS) - 1
     assert not s.any_one_sided
-    if "friction" in opts:  # the cones are on their boundary: the smooth-cone row is used
+    if "friction" in opts and not plan:  # cones on their boundary (inside them at the other)
         assert any(c.startswith("friction:") for c in s.info["active_constraints"])
 
 
