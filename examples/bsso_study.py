@@ -8,7 +8,7 @@ preoperative state, rows = displacement, columns SMw ... PTb), ``superposition*.
 ``sweep.png`` (percent change vs displacement, one panel per plan key), ``superposition.png``
 (estimate error per muscle) and, with ``--all-criteria``, the same for every registered
 criterion plus ``criteria/spread.csv`` and ``criteria/comparison.png``. The whole study under
-``spring`` takes a few seconds (1000 random combinations: about 3 s).
+``spring`` takes about a second (1091 solves at about 0.6 ms each; see benchmarks/bsso_study.py).
 """
 
 from __future__ import annotations

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pandas as pd
 import pytest
@@ -362,14 +360,31 @@ def test_write_csv_and_png_atomically(study, tmp_path):
     assert len(sup) == len(study.combinations) * 12
 
 
-def test_progress_bar_only_when_asked(capsys):
-    t0 = time.perf_counter()
-    run_bsso(MODEL, n_random=0, progress=True)
-    err = capsys.readouterr().err
-    assert time.perf_counter() - t0 < 60
-    run_bsso(MODEL, n_random=0, progress=None)  # not a terminal under pytest: silent
+def test_progress_bar_changes_nothing_and_is_silent_off_a_terminal(study, capsys):
+    with_bar = run_bsso(MODEL, n_random=0, progress=True)
+    capsys.readouterr()
+    quiet = run_bsso(MODEL, n_random=0, progress=None)  # not a terminal under pytest: silent
     assert capsys.readouterr().err == ""
-    assert isinstance(err, str)
+    pd.testing.assert_frame_equal(with_bar.table3, quiet.table3)
+    pd.testing.assert_frame_equal(quiet.table3, study.table3)
+    seen = []
+    from invstat.study import _progress
+
+    with _progress(5, "x", False) as advance:
+        advance(2)
+        seen.append("ran")
+    assert seen == ["ran"]
+
+
+def test_criterion_that_cannot_run_on_the_model_is_skipped(capsys):
+    comp = compare_criteria("dynjaw", ["spring"], n_random=0, progress=False)
+    assert comp.studies == {}
+    assert "needs a stiffness for every muscle" in comp.skipped["spring"]
+    assert main(["study", "bsso", "dynjaw", "-c", "all", "--n-random", "0"]) == 2
+    out = capsys.readouterr()
+    assert "[muscles.*]" in out.out  # the reason is printed verbatim (no markup eaten)
+    assert main(["study", "bsso", "dynjaw", "-q"]) == 2
+    assert "stiffness" in capsys.readouterr().err
 
 
 def test_cli_study_bsso(tmp_path, capsys):

@@ -69,10 +69,10 @@ def run(args) -> int:
             comp.write(args.out, figures=not args.no_figures)
         if not args.quiet:
             for s in comp.studies.values():
-                console.print(s.summary())
-            console.print(comp.summary())
+                console.print(s.summary(), markup=False, highlight=False)
+            console.print(comp.summary(), markup=False, highlight=False)
             if args.out:
-                console.print(f"written to {args.out}")
+                console.print(f"written to {args.out}", markup=False, highlight=False)
         if not comp.studies:
             sys.stderr.write("invstat: no criterion could run on this model\n")
             return 2
@@ -83,7 +83,7 @@ def run(args) -> int:
         study.write(args.out, figures=not args.no_figures)
     if not args.quiet:
         _print_table3(study, console)
-        console.print(study.summary())
+        console.print(study.summary(), markup=False, highlight=False)
         if args.out:
-            console.print(f"written to {args.out}")
+            console.print(f"written to {args.out}", markup=False, highlight=False)
     return 0
