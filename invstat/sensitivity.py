@@ -18,7 +18,9 @@ How the derivatives are obtained depends on the criterion:
 * a criterion with a closed form (``Criterion.forces_expression(eq)`` returns an SX of ``eq.p``,
   e.g. ``spring``: ``F = C G^T (G C G^T)^-1 h``) is differentiated symbolically with
   ``casadi.jacobian`` / ``casadi.hessian``; no singular KKT system is ever formed;
-* other criteria are differentiated through their solver (see the methods listed in
+* optimisation criteria (:mod:`invstat.formulation`) by implicit differentiation of their KKT
+  conditions on the active set, or through ``casadi.nlpsol`` for Ipopt
+  (:mod:`invstat.sensitivity_opt`), with one-sided derivatives at degenerate points (see
   :data:`METHODS`); a criterion that offers neither raises :class:`~invstat.errors.OptionError`.
 
 The result is a linearisation at one point; :meth:`Sensitivity.predict` turns it into the linear
@@ -53,6 +55,8 @@ METHODS = {
     "closed_form": "symbolic differentiation of the criterion's closed form F(p) (CasADi SX)",
     "kkt_active_set": "implicit differentiation of the KKT conditions on the active set at the "
                       "solution (conic criteria, or reactions kept as variables)",
+    "kkt_tie_break": "implicit differentiation of the tie-break stage (minimum |F| over the "
+                     "optimal set) of a non-unique optimum, on its active set",
     "nlpsol_parametric": "parametric sensitivity of the casadi nlpsol (Ipopt) solution, "
                          "reactions eliminated, clip_inactive_lam=True (checked against the "
                          "KKT derivative)",
@@ -461,8 +465,7 @@ def sensitivity(model: str | Path | Model, criterion: str | Criterion = "spring"
     2.335
     """
     m = load_model(model)
-    crit = make_criterion(criterion, **dict(options or {})) if not isinstance(
-        criterion, Criterion) else criterion
+    crit = make_criterion(criterion, **dict(options or {}))
     eq = equilibrium(m)
     if params is None:
         params = [k for k in PLAN_KEYS if _plan_key_ok(eq, k)]
@@ -542,8 +545,7 @@ def superposition_table(model: str | Path | Model, criterion: str | Criterion = 
     from .api import solve
 
     m = load_model(model)
-    crit = make_criterion(criterion, **dict(options or {})) if not isinstance(
-        criterion, Criterion) else criterion
+    crit = make_criterion(criterion, **dict(options or {}))
     if hasattr(plans, "iterrows"):  # a DataFrame of plans (one row per case)
         frame = plans
         import pandas.api.types as ptypes
