@@ -264,7 +264,7 @@ class Sensitivity:
             "plan": dict(self.plan),
             "forces": dict(zip(self.muscle_names, map(num, self.forces), strict=True)),
             "reaction_jacobian": nested(self.reaction_names, self.reaction_jacobian),
-            "one_sided": {m: list(self.one_sided_params.get(m, self.params))
+            "one_sided": {m: list(self.one_sided_params.get(m, ()))
                           for m, flag in zip(self.muscle_names, self.one_sided, strict=True)
                           if flag},
             "warnings": list(self.warnings),

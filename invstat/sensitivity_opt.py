@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections import OrderedDict
 
 import casadi as ca
 import numpy as np
@@ -64,6 +65,29 @@ def _output_expression(eq, form):
     return ca.vertcat(F, *comps), names
 
 
+_CACHE: OrderedDict = OrderedDict()
+_CACHE_SIZE = 256
+
+
+def _cached(form, key, build):
+    """Symbolic pieces per formulation and active set (a sweep keeps its active set, so the
+    CasADi functions are built once)."""
+    k = (id(form), key)
+    hit = _CACHE.get(k)
+    if hit is not None and hit[0] is form:
+        _CACHE.move_to_end(k)
+        return hit[1]
+    value = build()
+    _CACHE[k] = (form, value)
+    while len(_CACHE) > _CACHE_SIZE:
+        _CACHE.popitem(last=False)
+    return value
+
+
+def _row_expr(kind, e):
+    return e[0] - ca.norm_2(e[1:]) if kind == "soc" else e
+
+
 def _rows(form):
     """Every scalar constraint row: (kind, expr, group, label); a cone is one row of kind soc."""
     out = []
@@ -81,9 +105,9 @@ def _rows(form):
 def _active_set(form, rows, xs, p, scale):
     """Indices of active rows, their SX, and rows that are degenerate cones (apex)."""
     x = form.x
-    vals = ca.Function("rows", [x, form.p], [ca.vertcat(*[
-        (e[0] - ca.norm_2(e[1:])) if k == "soc" else e for k, e, _, _ in rows])])(xs, p)
-    vals = np.asarray(vals, float).ravel()
+    f_rows = _cached(form, "rows", lambda: ca.Function("rows", [x, form.p], [ca.vertcat(*[
+        _row_expr(k, e) for k, e, _, _ in rows])]))
+    vals = np.asarray(f_rows(xs, p), float).ravel()
     atol = tol.SENSITIVITY_ACTIVE_RTOL * scale
     near_tol = tol.SENSITIVITY_NEAR_ACTIVE_RTOL * scale
     active, exprs, apex, near = [], [], [], []
@@ -132,13 +156,17 @@ class _Analysis:
         nx, q = form.nx, len(idx)
         self.psel = ca.vertcat(*[P[i] for i in idx])
         scale = max(1.0, float(np.abs(xs[list(form.force_index)]).max(initial=0.0)))
-        rows = self.rows = _rows(form)
+        rows = self.rows = _cached(form, "row_list", lambda: _rows(form))
         active, exprs, self.apex, near = _active_set(form, rows, xs, p, scale)
-        gS = ca.vertcat(*exprs) if exprs else ca.SX(0, 1)
-        grad = ca.gradient(form.objective, x)
-        JS = np.asarray(ca.Function("J", [x, P], [ca.jacobian(gS, x)])(xs, p),
-                        float).reshape(len(active), nx)
-        gvec = np.asarray(ca.Function("g", [x, P], [grad])(xs, p), float).ravel()
+        grad = _cached(form, "grad", lambda: ca.gradient(form.objective, x))
+
+        def build_js():
+            g_ = ca.vertcat(*exprs) if exprs else ca.SX(0, 1)
+            return ca.Function("J", [x, P], [ca.jacobian(g_, x), grad])
+
+        JS, gvec = _cached(form, ("JS", tuple(active)), build_js)(xs, p)
+        JS = np.asarray(JS, float).reshape(len(active), nx)
+        gvec = np.asarray(gvec, float).ravel()
         eq_rows = [k for k, i in enumerate(active) if rows[i][0] == "zero"]
         in_rows = [k for k, i in enumerate(active) if rows[i][0] != "zero"]
         keep = _independent(JS, eq_rows + in_rows)
@@ -151,9 +179,13 @@ class _Analysis:
         dexprs = [exprs[k] for k in dropped]
         self.dropped_labels = [f"{rows[active[k]][2]}:{rows[active[k]][3]}" for k in dropped]
         if dexprs:
-            gd = ca.vertcat(*dexprs)
-            Jd, gPd = ca.Function("Jd", [x, P], [ca.jacobian(gd, x), ca.jacobian(
-                gd, self.psel)])(xs, p)
+            def build_jd():
+                gd = ca.vertcat(*dexprs)
+                return ca.Function("Jd", [x, P], [ca.jacobian(gd, x),
+                                                  ca.jacobian(gd, self.psel)])
+
+            Jd, gPd = _cached(form, ("Jd", tuple(active[k] for k in dropped), tuple(idx)),
+                              build_jd)(xs, p)
             self.Jd = np.asarray(Jd, float).reshape(len(dexprs), nx)
             self.gPd = np.asarray(gPd, float).reshape(len(dexprs), q)
         else:
@@ -193,14 +225,19 @@ class _Analysis:
                                  + ": the solution may not be optimal to full accuracy")
         self.degenerate = [k for k, i in enumerate(active) if rows[i][0] != "zero"
                            and abs(lam[k]) <= dtol]
-        lsym = ca.SX.sym("lam", len(active))
-        self.Rz = ca.vertcat(grad - ca.jtimes(gS, x, lsym, True), gS)
-        self.z = ca.vertcat(x, lsym)
-        self.V, self.rnames = _output_expression(eq, form)
-        fun = ca.Function("kkt", [x, lsym, P], [
-            ca.jacobian(self.Rz, self.z), ca.jacobian(self.Rz, self.psel),
-            ca.jacobian(self.V, x), ca.jacobian(self.V, self.psel), self.V,
-            ca.jacobian(gS, self.psel), self.Rz])
+        def build_kkt():
+            lsym = ca.SX.sym("lam", len(active))
+            Rz = ca.vertcat(grad - ca.jtimes(gS, x, lsym, True), gS)
+            z = ca.vertcat(x, lsym)
+            V, rnames = _output_expression(eq, form)
+            f_ = ca.Function("kkt", [x, lsym, P], [
+                ca.jacobian(Rz, z), ca.jacobian(Rz, self.psel),
+                ca.jacobian(V, x), ca.jacobian(V, self.psel), V,
+                ca.jacobian(gS, self.psel), Rz])
+            return f_, Rz, z, V, rnames
+
+        fun, self.Rz, self.z, self.V, self.rnames = _cached(
+            form, ("kkt", tuple(active), tuple(idx)), build_kkt)
         K, B, Vx, Vp, V0, gP, R0 = (np.asarray(v, float) for v in fun(xs, lam, p))
         # polish: Newton on the KKT conditions of the identified active set removes the
         # solver's own inaccuracy (e.g. ~sqrt(tol) at a degenerate bound, ~1e-7 with cones),
@@ -238,11 +275,11 @@ class _Analysis:
                 tol.SENSITIVITY_NEAR_ACTIVE_RTOL * scale):
             return None
         x = self.form.x
-        rows = [e if k_ == "nonneg" else e[0] - ca.norm_2(e[1:])
-                for k_, e, _, _ in self.rows if k_ != "zero"]
+        rows = [_row_expr(k_, e) for k_, e, _, _ in self.rows if k_ != "zero"]
         if rows:
-            v = np.asarray(ca.Function("ineq", [x, self.form.p], [ca.vertcat(*rows)])(
-                z[:nx], p), float).ravel()
+            f_in = _cached(self.form, "ineq", lambda: ca.Function(
+                "ineq", [x, self.form.p], [ca.vertcat(*rows)]))
+            v = np.asarray(f_in(z[:nx], p), float).ravel()
             if v.min() < -tol.SENSITIVITY_ACTIVE_RTOL * scale:
                 return None
         return z[:nx], z[nx:]
@@ -444,7 +481,7 @@ def optimisation_derivatives(eq, crit, p, idx, hessian):
     if hessian:
         Hs = None
         if not a.singular and not a.degenerate:
-            Hs = _kkt_hessian(eq, a.form, a.Rz, a.z, a.V, a.xs, a.lam, p, idx)
+            Hs = _kkt_hessian(eq, a.form, a.Rz, a.z, a.V, a.xs, a.lam, p, idx, a.active)
         if Hs is None:
             Hs = np.full((len(a.V0), len(idx), len(idx)), np.nan)
             if a.degenerate:
@@ -454,65 +491,77 @@ def optimisation_derivatives(eq, crit, p, idx, hessian):
     return out
 
 
-def _substituted(expr, P, p, idx, s):
-    pe = ca.SX(ca.DM(np.asarray(p, float)))
-    for k, i in enumerate(idx):
-        pe[i] = s[k]
-    return ca.substitute(expr, P, pe)
-
-
-def _kkt_hessian(eq, form, Rz, z, V, xs, lam, p, idx):
+def _effective_parameters(n_p: int, idx):
+    """MX inputs ``(Pn, S)`` and ``P = Pn`` with the entries ``idx`` replaced by ``S``."""
     q = len(idx)
-    s = ca.SX.sym("s", q)
-    Rs = _substituted(Rz, form.p, p, idx, s)
-    Vs = _substituted(V, form.p, p, idx, s)
-    x = form.x
-    rf = ca.rootfinder("kkt_root", "newton", ca.Function("R", [z, s], [Rs]),
-                       {"abstol": 1e-13, "error_on_fail": False})
-    Vf = ca.Function("V", [x, s], [Vs])
+    E = np.zeros((n_p, q))
+    E[list(idx), range(q)] = 1.0
+    keep = np.ones(n_p)
+    keep[list(idx)] = 0.0
+    Pn = ca.MX.sym("Pn", n_p)
     S = ca.MX.sym("S", q)
-    Z = rf(ca.DM(np.concatenate([xs, lam])), S)
-    out = Vf(Z[:form.nx], S)
-    Jm = ca.jacobian(out, S)
-    Hm = ca.jacobian(ca.vec(Jm), S)
-    s0 = np.array([p[i] for i in idx], float)
-    Hv = np.asarray(ca.Function("H", [S], [Hm])(s0), float)
+    return Pn, S, ca.diag(ca.DM(keep)) @ Pn + ca.DM(E) @ S
+
+
+def _kkt_hessian(eq, form, Rz, z, V, xs, lam, p, idx, active):
+    """Second derivatives of the outputs: a rootfinder on the KKT residual, differentiated
+    twice (cached per formulation, active set and parameters)."""
+    q = len(idx)
     nv = int(V.numel())
+    x, P = form.x, form.p
+
+    def build():
+        rf = ca.rootfinder("kkt_root", "newton", ca.Function("R", [z, P], [Rz]),
+                           {"abstol": 1e-13, "error_on_fail": False})
+        Vf = ca.Function("V", [x, P], [V])
+        Pn, S, Peff = _effective_parameters(int(P.numel()), idx)
+        Z0 = ca.MX.sym("Z0", int(z.numel()))
+        out = Vf(rf(Z0, Peff)[:form.nx], Peff)
+        Hm = ca.jacobian(ca.vec(ca.jacobian(out, S)), S)
+        return ca.Function("H", [Pn, S, Z0], [Hm])
+
+    fH = _cached(form, ("hessian", tuple(active), tuple(idx)), build)
+    s0 = np.array([p[i] for i in idx], float)
+    Hv = np.asarray(fH(p, s0, np.concatenate([xs, lam])), float)
     return Hv.reshape(q, nv, q).transpose(1, 0, 2)
 
 
 def _nlpsol_jacobian(eq, form, xs, p, idx):
-    """Parametric sensitivity of an Ipopt solve (casadi nlpsol, clip_inactive_lam)."""
+    """Parametric sensitivity of an Ipopt solve (casadi nlpsol, clip_inactive_lam), cached per
+    formulation and parameters."""
     from .backends import IPOPT_OPTIONS
 
-    q = len(idx)
-    s = ca.SX.sym("s", q)
-    x = form.x
-    g, lbg, ubg = [], [], []
-    for b in form.blocks:
-        if b.kind == "soc":
-            t, v = b.expr[0], b.expr[1:]
-            g += [t, t ** 2 - ca.sumsqr(v)]
-            lbg += [0.0, 0.0]
-            ubg += [math.inf, math.inf]
-            continue
-        for i in range(int(b.expr.numel())):
-            g.append(b.expr[i])
-            lbg.append(0.0)
-            ubg.append(0.0 if b.kind == "zero" else math.inf)
-    gx = _substituted(ca.vertcat(*g), form.p, p, idx, s)
-    fx = _substituted(form.objective, form.p, p, idx, s)
-    V, _ = _output_expression(eq, form)
-    Vs = _substituted(V, form.p, p, idx, s)
-    opts = {**IPOPT_OPTIONS, "clip_inactive_lam": True}
-    try:
-        nlp = ca.nlpsol("invstat_sensitivity", "ipopt", {"x": x, "p": s, "f": fx, "g": gx},
-                        opts)
-    except RuntimeError:  # pragma: no cover - an Ipopt build without the option
+    x, P = form.x, form.p
+
+    def build():
+        g, lbg, ubg = [], [], []
+        for b in form.blocks:
+            if b.kind == "soc":
+                t, v = b.expr[0], b.expr[1:]
+                g += [t, t ** 2 - ca.sumsqr(v)]
+                lbg += [0.0, 0.0]
+                ubg += [math.inf, math.inf]
+                continue
+            for i in range(int(b.expr.numel())):
+                g.append(b.expr[i])
+                lbg.append(0.0)
+                ubg.append(0.0 if b.kind == "zero" else math.inf)
+        V, _ = _output_expression(eq, form)
+        opts = {**IPOPT_OPTIONS, "clip_inactive_lam": True}
+        try:
+            nlp = ca.nlpsol("invstat_sensitivity", "ipopt",
+                            {"x": x, "p": P, "f": form.objective, "g": ca.vertcat(*g)}, opts)
+        except RuntimeError:  # pragma: no cover - an Ipopt build without the option
+            return None
+        Pn, S, Peff = _effective_parameters(int(P.numel()), idx)
+        X0 = ca.MX.sym("X0", form.nx)
+        sol = nlp(x0=X0, p=Peff, lbg=ca.DM(lbg), ubg=ca.DM(ubg))
+        out = ca.Function("V", [x, P], [V])(sol["x"], Peff)
+        return ca.Function("J", [Pn, S, X0], [ca.jacobian(out, S)]), int(V.numel())
+
+    built = _cached(form, ("nlpsol", tuple(idx)), build)
+    if built is None:  # pragma: no cover
         return None
-    S = ca.MX.sym("S", q)
-    sol = nlp(x0=ca.DM(xs), p=S, lbg=ca.DM(lbg), ubg=ca.DM(ubg))
-    out = ca.Function("V", [x, s], [Vs])(sol["x"], S)
+    fJ, nv = built
     s0 = np.array([p[i] for i in idx], float)
-    J = np.asarray(ca.Function("J", [S], [ca.jacobian(out, S)])(s0), float)
-    return J.reshape(int(V.numel()), q)
+    return np.asarray(fJ(p, s0, xs), float).reshape(nv, len(idx))
