@@ -348,6 +348,16 @@ class _Analysis:
 
 
 def _lexicographic(form, a: _Analysis):
+    """:func:`_lexicographic_form` (cached per active set) and its starting point."""
+    strong = [k for k in range(len(a.active)) if k not in a.degenerate
+              and a.rows[a.active[k]][0] != "zero"]
+    form2 = _cached(form, ("lexicographic", tuple(a.active), tuple(a.degenerate)),
+                    lambda: _lexicographic_form(form, a))
+    lam_E = [a.lam[k] for k in range(len(a.active)) if a.rows[a.active[k]][0] == "zero"]
+    return form2, np.concatenate([a.xs, [a.lam[k] for k in strong], lam_E])
+
+
+def _lexicographic_form(form, a: _Analysis):
     """The tie-break stage as a formulation: minimise |F|^2 over the optimal set.
 
     The optimal set of the convex first stage near ``x^`` is
@@ -390,9 +400,7 @@ def _lexicographic(form, a: _Analysis):
                         variable_names=form.variable_names
                         + tuple(f"mu{k}" for k in range(len(strong)))
                         + tuple(f"nu{k}" for k in range(ne)))
-    lam_E = [a.lam[k] for k in range(len(a.active)) if a.rows[a.active[k]][0] == "zero"]
-    xs2 = np.concatenate([a.xs, [a.lam[k] for k in strong], lam_E])
-    return form2, xs2
+    return form2
 
 
 def optimisation_derivatives(eq, crit, p, idx, hessian):
