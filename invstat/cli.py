@@ -40,6 +40,8 @@ COMMANDS = {
     "sensitivity": "sensitivity",
     "study": "study",
     "compare": "compare",
+    "mesh": "mesh",
+    "show": "show",
 }
 
 #: Result status -> exit code.

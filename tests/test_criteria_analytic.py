@@ -388,3 +388,43 @@ def test_mirror_image_swaps_the_sides(name):
     np.testing.assert_allclose(swapped, a.x, rtol=1e-6, atol=1e-6 * a.x.max())
     assert a.nonunique == b.nonunique
     np.testing.assert_array_equal(invstat.solve(model, name).x, a.x)  # deterministic
+
+
+def test_formulation_views():
+    eq = invstat.equilibrium(model())
+    form = invstat.make_criterion("min_max_activation", upper_bounds=True,
+                                  friction=0.5).formulate(eq)
+    n, m = eq.n_muscles, eq.n_reactions
+    assert form.nx == n + m + 1 and form.variable_names[-1] == "t"
+    assert form.equalities.numel() == 6  # full equilibrium: the cones need the reactions
+    assert form.inequalities.numel() == 3 * n  # tension, upper bounds, epigraph
+    assert len(form.cones) == 2 and all(c.numel() == 3 for c in form.cones)
+    x = np.arange(form.nx, dtype=float)
+    np.testing.assert_array_equal(form.forces(x), np.arange(n))
+    np.testing.assert_array_equal(form.reactions(x), np.arange(n, n + m))
+    assert form.groups == ("equilibrium", "tension", "upper_bounds", "friction", "epigraph")
+
+
+def test_compiled_ipopt_problem_is_differentiable_in_p():
+    # the interface the sensitivity work builds on: nlpsol of the eliminated formulation,
+    # symbolic in p, differentiated by casadi, against central finite differences
+    import casadi as ca
+
+    from invstat.backends import IpoptBackend
+
+    mdl = model([*MUSCLES, NEG])
+    eq = invstat.equilibrium(mdl)
+    form = invstat.make_criterion("min_stress_cubed").formulate(eq)
+    prob = IpoptBackend().compile(form, clip_inactive_lam=True)
+    p = ca.MX.sym("p", eq.p.numel())
+    lbx, ubx = prob.bounds(eq.p0)
+    sol = prob.nlp(x0=np.ones(form.nx), p=p, lbx=lbx, ubx=ubx, lbg=prob.lbg, ubg=prob.ubg)
+    idx = [eq.index("muscles.a.insertion.y"), eq.index("loads.bite.point.y")]
+    J = np.asarray(ca.Function("J", [p], [ca.jacobian(sol["x"], p)])(eq.p0))[:, idx]
+    h = 1e-5
+    for k, i in enumerate(idx):
+        e = np.zeros(eq.p.numel())
+        e[i] = h
+        fd = (prob.solve(eq.p0 + e).x - prob.solve(eq.p0 - e).x) / (2 * h)
+        np.testing.assert_allclose(J[:, k], fd, atol=1e-6 * max(1.0, np.abs(fd).max()))
+    assert np.abs(J).max() > 0.1
