@@ -328,6 +328,11 @@ def test_comparison_runs_every_registered_criterion(registered, tmp_path):
         diff = (comp.studies["spring"].table3 - t).abs()
         np.testing.assert_allclose(sp.to_numpy(), diff.to_numpy(), atol=1e-12)
     assert (sp.to_numpy() >= 0).all() and sp.loc[("dtr", 6.0)].max() > 0.01
+    # the energy theorem through the whole study: min_energy = spring when no spring is
+    # compressed (only if both are registered)
+    if {"spring", "min_energy"} <= set(comp.studies):
+        np.testing.assert_allclose(comp.studies["min_energy"].table3.to_numpy(),
+                                   comp.studies["spring"].table3.to_numpy(), atol=1e-5)
     summ = comp.summary_table()
     assert "superposition_max_pct_planned" in summ.columns
     paths = comp.write(tmp_path, figures=False)
@@ -376,10 +381,12 @@ def test_progress_bar_changes_nothing_and_is_silent_off_a_terminal(study, capsys
     assert seen == ["ran"]
 
 
-def test_criterion_that_cannot_run_on_the_model_is_skipped(capsys):
+def test_criterion_that_cannot_run_on_the_model_is_skipped(capsys, monkeypatch):
     comp = compare_criteria("dynjaw", ["spring"], n_random=0, progress=False)
     assert comp.studies == {}
     assert "needs a stiffness for every muscle" in comp.skipped["spring"]
+    # `--criterion all` with nothing that can run: exit 2 (registry narrowed to keep it fast)
+    monkeypatch.setattr(registry, "available_criteria", lambda: ["spring"])
     assert main(["study", "bsso", "dynjaw", "-c", "all", "--n-random", "0"]) == 2
     out = capsys.readouterr()
     assert "[muscles.*]" in out.out  # the reason is printed verbatim (no markup eaten)
@@ -401,7 +408,11 @@ def test_cli_study_bsso(tmp_path, capsys):
     assert main(["study", "bsso", "--n-random", "-3", "-q"]) == 2
 
 
-def test_cli_study_all_criteria(registered, tmp_path, capsys):
+def test_cli_study_all_criteria(registered, tmp_path, capsys, monkeypatch):
+    # every registered criterion is exercised in test_comparison_runs_every_registered_criterion;
+    # here only the command's wiring, on a narrowed registry to keep it fast
+    monkeypatch.setattr(registry, "available_criteria",
+                        lambda: ["spring", "test_min_squares", "test_needs_something"])
     out = tmp_path / "all"
     assert main(["study", "bsso", "--criterion", "all", "--out", str(out), "--n-random", "0",
                  "-q", "--no-figures"]) == 0
@@ -409,4 +420,6 @@ def test_cli_study_all_criteria(registered, tmp_path, capsys):
     assert (out / "spring" / "table3.csv").exists()
     assert (out / "test_min_squares" / "table3.csv").exists()
     summary = pd.read_csv(out / "criteria" / "summary.csv", index_col=0)
-    assert {"spring", "test_min_squares"} <= set(summary.index)
+    assert set(summary.index) == {"spring", "test_min_squares"}
+    skipped = pd.read_csv(out / "criteria" / "skipped.csv")
+    assert list(skipped["criterion"]) == ["test_needs_something"]
