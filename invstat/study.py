@@ -566,7 +566,7 @@ class BSSOStudy:
         t = self.table3
         g = t.groupby(level="parameter", sort=False)
         return pd.DataFrame({"min_pct": g.min().min(axis=1), "max_pct": g.max().max(axis=1),
-                             "max_abs_pct": g.apply(lambda d: np.nanmax(np.abs(d.to_numpy())))})
+                             "max_abs_pct": g.apply(lambda d: d.abs().max().max())})
 
     def summary(self) -> str:
         """A plain-text summary (extremes per parameter, superposition agreement)."""
@@ -594,7 +594,8 @@ class BSSOStudy:
         return "\n".join(lines)
 
     def superposition_table(self) -> pd.DataFrame:
-        """Long table: one row per combination and muscle (plan, full, estimate, error)."""
+        """Long table: one row per combination and muscle label: ``full_N``, ``estimate_N``
+        and ``error_pct`` (the plans are in :attr:`combinations`)."""
         full = self.full.stack().rename("full_N")
         est = self.estimate.stack().rename("estimate_N")
         err = self.error.stack().rename("error_pct")
