@@ -432,7 +432,8 @@ def optimisation_derivatives(eq, crit, p, idx, hessian):
             "active_constraints": [a.label(k) for k in range(len(a.active))
                                    if a.rows[a.active[k]][0] != "zero"]}
     method = "kkt_active_set"
-    if a.singular and not a.degenerate and res.info.get("tie_break") == "min_norm":
+    if a.singular and not a.degenerate and str(res.info.get("tie_break", "")).startswith(
+            "min_norm"):
         form2, xs2 = _lexicographic(form, a)
         a2 = _Analysis(eq, form2, xs2, p, idx, quiet_dependent=True)
         warnings += a.warnings
