@@ -197,6 +197,33 @@ class Formulation:
         """Linear or quadratic objective (cones are always conic): Clarabel can take it."""
         return self.objective_class in ("linear", "quadratic")
 
+    @property
+    def equalities(self):
+        """(n_eq,) SX: every ``zero`` block stacked (``== 0``), affine in ``x``."""
+        z = [b.expr for b in self.blocks if b.kind == "zero"]
+        return ca.vertcat(*z) if z else ca.SX(0, 1)
+
+    @property
+    def inequalities(self):
+        """(n_in,) SX: every ``nonneg`` block stacked (``>= 0``), affine in ``x``."""
+        z = [b.expr for b in self.blocks if b.kind == "nonneg"]
+        return ca.vertcat(*z) if z else ca.SX(0, 1)
+
+    @property
+    def cones(self) -> tuple:
+        """Each second-order cone ``[t; v]`` (``|v| <= t``) as an SX, affine in ``x``."""
+        return tuple(b.expr for b in self.blocks if b.kind == "soc")
+
+    def forces(self, x) -> np.ndarray:
+        """Muscle forces (n,) N from a numeric ``x``."""
+        return np.asarray(x, float)[self.force_index]
+
+    def reactions(self, x) -> np.ndarray | None:
+        """Reaction scalars (m,) N from a numeric ``x`` (None when eliminated)."""
+        if self.reaction_index is None:
+            return None
+        return np.asarray(x, float)[self.reaction_index]
+
     def without(self, *groups: str) -> Formulation:
         """The same problem with the blocks of ``groups`` dropped (for diagnosis)."""
         return replace(self, blocks=tuple(b for b in self.blocks if b.group not in groups))
@@ -232,8 +259,9 @@ class Builder:
         Reaction scalars (``eq.support_columns`` order), N, when the formulation keeps them.
     """
 
-    def __init__(self, eq, *, reactions: bool):
+    def __init__(self, eq, *, reactions: bool, criterion: str = "this criterion"):
         self.eq = eq
+        self.criterion = criterion
         self.p = eq.p
         n, m = eq.n_muscles, eq.n_reactions
         self.F = ca.SX.sym("F", n)
@@ -260,7 +288,7 @@ class Builder:
         missing = [n for n, m in self.eq.model.muscles.items() if m.stiffness is None]
         if missing:
             raise ModelFileError(
-                f"this criterion needs a stiffness for every muscle; missing for "
+                f"{self.criterion} needs a stiffness for every muscle; missing for "
                 f"{', '.join(missing)}. Add `stiffness = ...` (N/mm) to those [muscles.*] "
                 "tables or calibrate them with `invstat calibrate`",
                 file=self.eq.model.path or self.eq.model.name or "<model>", table="muscles",
@@ -306,10 +334,30 @@ class Builder:
         names += self._extra_names
         m = self.eq.n_reactions if self.r is not None else 0
         x0 = ca.vertcat(ca.SX.ones(n), ca.SX.zeros(m), *self._extra_x0)
+        objective = _check_objective(criterion, objective, x, self.p)
         return Formulation(criterion=criterion, x=x, p=self.p, objective=objective,
                            blocks=tuple(self.blocks), force_index=np.arange(n),
                            reaction_index=np.arange(n, n + m) if self.r is not None else None,
                            x0=x0, variable_names=tuple(names))
+
+
+def _check_objective(criterion: str, f, x, p):
+    """The objective as an SX scalar of (x, p) only, or a clear error for plug-in authors."""
+    if isinstance(f, (int, float, np.floating, np.integer)):
+        f = ca.SX(float(f))
+    if not isinstance(f, ca.SX):
+        raise TypeError(f"criterion {criterion!r}: objective() must return a casadi SX "
+                        f"expression (built from b.F, b.r, b.p, ...), got {type(f).__name__}")
+    if f.numel() != 1:
+        raise TypeError(f"criterion {criterion!r}: objective() must return a scalar, got shape "
+                        f"{f.shape}; sum the terms (casadi.sum1)")
+    known = {v.name() for v in ca.symvar(ca.vertcat(x, p))}
+    free = sorted({v.name() for v in ca.symvar(f)} - known)
+    if free:
+        raise TypeError(f"criterion {criterion!r}: the objective uses symbols that are not "
+                        f"decision variables or parameters: {', '.join(free)}; create extra "
+                        "variables with b.add_variable(name)")
+    return f
 
 
 # cache: eq -> {(criterion class, options): Formulation / compiled problems}
@@ -382,7 +430,7 @@ class OptimisationCriterion(Criterion):
         unilateral = self._unilateral_supports(eq)
         friction = self._friction(eq)
         keep_r = bool(unilateral or friction or self.uses_reactions())
-        b = Builder(eq, reactions=keep_r)
+        b = Builder(eq, reactions=keep_r, criterion=f"criterion {self.name!r}")
         muscles = tuple(eq.model.muscles)
         if keep_r:
             b.add("zero", eq.A_F @ b.F + eq.A_R @ b.r + eq.w, "equilibrium",
