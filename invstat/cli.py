@@ -38,6 +38,7 @@ COMMANDS = {
     "criteria": "criteria",
     "calibrate": "calibrate",
     "sweep": "sweep",
+    "sensitivity": "sensitivity",
     "study": "study",
     "compare": "compare",
     "mesh": "mesh",

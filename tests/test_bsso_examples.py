@@ -22,13 +22,12 @@ def _run(script: Path, argv: list[str], monkeypatch) -> int:
 def test_bsso_example(tmp_path, monkeypatch, capsys):
     out = tmp_path / "bsso"
     code = _run(ROOT / "examples" / "bsso_study.py",
-                ["--out", str(out), "--n-random", "10", "--all-criteria"], monkeypatch)
+                ["--out", str(out), "--n-random", "10"], monkeypatch)
     assert code == 0
     text = capsys.readouterr().out
-    assert "Table 3 layout" in text and "P1" in text and "criterion comparison" in text
+    assert "Table 3 layout" in text and "P1" in text
     for name in ("table3.csv", "sweep.png", "superposition.png", "superposition.csv"):
         assert (out / name).stat().st_size > 0
-    assert (out / "all_criteria" / "criteria" / "spread.csv").exists()
     t = pd.read_csv(out / "table3.csv", index_col=[0, 1])
     assert t.loc[("dtr", 10.0), "SMw"] == pytest.approx(17.87, abs=0.01)
 

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 import pandas as pd
 import pytest
@@ -330,6 +328,11 @@ def test_comparison_runs_every_registered_criterion(registered, tmp_path):
         diff = (comp.studies["spring"].table3 - t).abs()
         np.testing.assert_allclose(sp.to_numpy(), diff.to_numpy(), atol=1e-12)
     assert (sp.to_numpy() >= 0).all() and sp.loc[("dtr", 6.0)].max() > 0.01
+    # the energy theorem through the whole study: min_energy = spring when no spring is
+    # compressed (only if both are registered)
+    if {"spring", "min_energy"} <= set(comp.studies):
+        np.testing.assert_allclose(comp.studies["min_energy"].table3.to_numpy(),
+                                   comp.studies["spring"].table3.to_numpy(), atol=1e-5)
     summ = comp.summary_table()
     assert "superposition_max_pct_planned" in summ.columns
     paths = comp.write(tmp_path, figures=False)
@@ -362,14 +365,33 @@ def test_write_csv_and_png_atomically(study, tmp_path):
     assert len(sup) == len(study.combinations) * 12
 
 
-def test_progress_bar_only_when_asked(capsys):
-    t0 = time.perf_counter()
-    run_bsso(MODEL, n_random=0, progress=True)
-    err = capsys.readouterr().err
-    assert time.perf_counter() - t0 < 60
-    run_bsso(MODEL, n_random=0, progress=None)  # not a terminal under pytest: silent
+def test_progress_bar_changes_nothing_and_is_silent_off_a_terminal(study, capsys):
+    with_bar = run_bsso(MODEL, n_random=0, progress=True)
+    capsys.readouterr()
+    quiet = run_bsso(MODEL, n_random=0, progress=None)  # not a terminal under pytest: silent
     assert capsys.readouterr().err == ""
-    assert isinstance(err, str)
+    pd.testing.assert_frame_equal(with_bar.table3, quiet.table3)
+    pd.testing.assert_frame_equal(quiet.table3, study.table3)
+    seen = []
+    from invstat.study import _progress
+
+    with _progress(5, "x", False) as advance:
+        advance(2)
+        seen.append("ran")
+    assert seen == ["ran"]
+
+
+def test_criterion_that_cannot_run_on_the_model_is_skipped(capsys, monkeypatch):
+    comp = compare_criteria("dynjaw", ["spring"], n_random=0, progress=False)
+    assert comp.studies == {}
+    assert "needs a stiffness for every muscle" in comp.skipped["spring"]
+    # `--criterion all` with nothing that can run: exit 2 (registry narrowed to keep it fast)
+    monkeypatch.setattr(registry, "available_criteria", lambda: ["spring"])
+    assert main(["study", "bsso", "dynjaw", "-c", "all", "--n-random", "0"]) == 2
+    out = capsys.readouterr()
+    assert "[muscles.*]" in out.out  # the reason is printed verbatim (no markup eaten)
+    assert main(["study", "bsso", "dynjaw", "-q"]) == 2
+    assert "stiffness" in capsys.readouterr().err
 
 
 def test_cli_study_bsso(tmp_path, capsys):
@@ -386,7 +408,11 @@ def test_cli_study_bsso(tmp_path, capsys):
     assert main(["study", "bsso", "--n-random", "-3", "-q"]) == 2
 
 
-def test_cli_study_all_criteria(registered, tmp_path, capsys):
+def test_cli_study_all_criteria(registered, tmp_path, capsys, monkeypatch):
+    # every registered criterion is exercised in test_comparison_runs_every_registered_criterion;
+    # here only the command's wiring, on a narrowed registry to keep it fast
+    monkeypatch.setattr(registry, "available_criteria",
+                        lambda: ["spring", "test_min_squares", "test_needs_something"])
     out = tmp_path / "all"
     assert main(["study", "bsso", "--criterion", "all", "--out", str(out), "--n-random", "0",
                  "-q", "--no-figures"]) == 0
@@ -394,4 +420,6 @@ def test_cli_study_all_criteria(registered, tmp_path, capsys):
     assert (out / "spring" / "table3.csv").exists()
     assert (out / "test_min_squares" / "table3.csv").exists()
     summary = pd.read_csv(out / "criteria" / "summary.csv", index_col=0)
-    assert {"spring", "test_min_squares"} <= set(summary.index)
+    assert set(summary.index) == {"spring", "test_min_squares"}
+    skipped = pd.read_csv(out / "criteria" / "skipped.csv")
+    assert list(skipped["criterion"]) == ["test_needs_something"]
