@@ -381,11 +381,37 @@ def _solve_chunk(eq: Equilibrium, crit: Criterion, names, base, X, wrt, jit, thr
         out["nit"] = np.zeros(X.shape[0], np.int32)
         out["compiled"] = "jit" if comp.jit else "casadi_vm"
         return out
-    if not wrt:
-        fast = _optimisation_batch(eq, crit)
-        if fast is not None:
-            return fast.solve_chunk(names, base, X)
-    return _loop_chunk(eq, crit, names, base, X, wrt)
+    fast = _optimisation_batch(eq, crit)
+    if fast is None:
+        return _loop_chunk(eq, crit, names, base, X, wrt)
+    out = fast.solve_chunk(names, base, X)
+    if wrt:
+        out["jacobian"] = _sensitivities(eq, crit, names, base, X, wrt, out["forces"])
+    return out
+
+
+def _sensitivities(eq, crit, names, base, X, wrt, forces) -> np.ndarray:
+    """(c, n, len(wrt)) dF/dp of each solved case with :func:`invstat.sensitivity` (exact:
+    KKT or nlpsol derivatives; NaN where a derivative is one-sided or the case failed)."""
+    from .sensitivity import sensitivity
+
+    c, n = X.shape[0], eq.n_muscles
+    J = np.full((c, n, len(wrt)), np.nan)
+    idx = [eq.index(nm) for nm in names]
+    nplan = len(PLAN_KEYS)
+    for i in range(c):
+        if not np.isfinite(forces[i]).all():
+            continue
+        p = base.copy()
+        p[idx] = X[i]
+        plan = {k: float(p[j]) for j, k in enumerate(PLAN_KEYS) if p[j] != 0.0}
+        values = {eq.p_names[j]: float(p[j]) for j in range(nplan, p.size)
+                  if p[j] != eq.p0[j]}
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", InvstatWarning)
+            J[i] = sensitivity(eq.model, crit, plan=plan, params=list(wrt),
+                               values=values or None).jacobian
+    return J
 
 
 def _full_parameters(eq, names, base, X) -> np.ndarray:
@@ -667,7 +693,7 @@ def _loop_chunk(eq, crit, names, base, X, wrt) -> dict[str, Any]:
     nit = np.zeros(c, np.int32)
     messages: list[str] = []
     J = np.full((c, n, len(wrt)), np.nan) if wrt else None
-    sens = _sensitivity_function(crit) if wrt else None
+    sens = _sensitivity_function(eq, crit) if wrt else None
     for i in range(c):
         p = base.copy()
         p[idx] = X[i]
@@ -698,17 +724,29 @@ def _loop_chunk(eq, crit, names, base, X, wrt) -> dict[str, Any]:
     return out
 
 
-def _sensitivity_function(crit: Criterion):
-    """``f(eq, p, result, wrt) -> (n, len(wrt))`` for criteria without a closed form."""
-    fn = getattr(crit, "jacobian", None) or getattr(crit, "sensitivity", None)
-    if fn is None:
-        raise OptionError(
-            f"criterion {crit.name!r} has no closed-form forces and no sensitivity method, so "
-            "jacobian_batch cannot differentiate it; use a closed-form criterion such as "
-            "'spring' or a criterion that provides jacobian(eq, p, result, wrt)")
+def _sensitivity_function(eq, crit: Criterion):
+    """``f(eq, p, result, wrt) -> (n, len(wrt))`` for criteria without a closed form: the
+    criterion's own ``jacobian(eq, p, result, wrt)`` if it has one, else
+    :func:`invstat.sensitivity` (which raises OptionError for a criterion it cannot
+    differentiate)."""
+    fn = getattr(crit, "jacobian", None)
+    if fn is not None:
+        def call(eq, p, res, wrt):
+            return np.asarray(fn(eq, p, res, wrt), float).reshape(eq.n_muscles, len(wrt))
+
+        return call
+    from .sensitivity import sensitivity
+
+    nplan = len(PLAN_KEYS)
+    sensitivity(eq.model, crit, params=[PLAN_KEYS[0]] if "distal" in eq.model.segments
+                else [eq.p_names[nplan]])  # fail early (OptionError) if it cannot
 
     def call(eq, p, res, wrt):
-        return np.asarray(fn(eq, p, res, wrt), float).reshape(eq.n_muscles, len(wrt))
+        plan = {k: float(p[j]) for j, k in enumerate(PLAN_KEYS) if p[j] != 0.0}
+        values = {eq.p_names[j]: float(p[j]) for j in range(nplan, p.size)
+                  if p[j] != eq.p0[j]}
+        return sensitivity(eq.model, crit, plan=plan, params=list(wrt),
+                           values=values or None).jacobian
 
     return call
 

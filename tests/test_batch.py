@@ -165,7 +165,7 @@ def test_case_by_case_path_for_criteria_without_closed_form(model):
     g = solve_batch(model, "spring", plans)
     np.testing.assert_allclose(f.to_numpy(), g.to_numpy(), rtol=RTOL, atol=0)
     assert (d.table["status"] == "optimal").all()
-    with pytest.raises(OptionError, match="no sensitivity method"):
+    with pytest.raises(OptionError, match="offers no exact derivative"):
         jacobian_batch(model, "_test_loop_spring", plans)
 
 
@@ -234,3 +234,16 @@ def test_map_blocks_with_padded_tail(model, monkeypatch):
     for a, b in zip(whole[:2], blocks[:2], strict=True):
         np.testing.assert_array_equal(a.to_numpy(), b.to_numpy())
     np.testing.assert_array_equal(whole[2].table["residual"], blocks[2].table["residual"])
+
+
+@pytest.mark.parametrize("name", ["min_force_squared", "min_stress_cubed"])
+def test_optimisation_jacobian_batch_equals_sensitivity(model, name):
+    plans = _plans(np.random.default_rng(13), n=3, keys=("dtr", "drot"))
+    wrt = ["dtr", "pitch_left", "loads.bite_right_first_molar.magnitude"]
+    forces, jac = jacobian_batch(model, name, plans, wrt=wrt)
+    J = jac.to_numpy().reshape(len(plans), len(model.muscles), len(wrt))
+    for i in range(len(plans)):
+        s = invstat.sensitivity(model, name, plan=dict(plans.iloc[i]), params=wrt)
+        np.testing.assert_allclose(J[i], s.jacobian, rtol=RTOL, atol=1e-9)
+        np.testing.assert_allclose(forces.iloc[i].to_numpy(), s.forces, rtol=1e-9,
+                                   atol=1e-9 * np.max(s.forces))
