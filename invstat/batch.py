@@ -178,6 +178,30 @@ def find_compiler() -> str | None:
     return None
 
 
+_JIT_DIR: list[str] = []
+
+
+def _jit_directory() -> str:
+    """A private temporary folder for JIT sources and libraries (removed at exit), so nothing
+    is left in the working directory."""
+    if not _JIT_DIR:
+        import atexit
+        import tempfile
+
+        path = tempfile.mkdtemp(prefix="invstat-jit-")
+        atexit.register(_remove_jit_directory, path)
+        _JIT_DIR.append(path)
+    return _JIT_DIR[0]
+
+
+def _remove_jit_directory(path: str) -> None:
+    import gc
+
+    _COMPILED.clear()  # the compiled functions remove their own files when destroyed
+    gc.collect()
+    shutil.rmtree(path, ignore_errors=True)
+
+
 class _Compiled:
     """One CasADi function of the varied parameters ``x`` -> forces (+ Jacobian, residual)."""
 
@@ -228,9 +252,11 @@ class _Compiled:
                           "CasADi's virtual machine instead of JIT (same numbers, slower)",
                           InvstatWarning, stacklevel=4)
         if compiler is not None:
-            opts = {"jit": True, "compiler": "shell",
+            tmp = _jit_directory()
+            opts = {"jit": True, "compiler": "shell", "jit_cleanup": True,
+                    "jit_name": label,
                     "jit_options": {"compiler": compiler, "flags": list(JIT_FLAGS),
-                                    "verbose": False}}
+                                    "verbose": False, "directory": tmp + os.sep}}
             try:
                 self.f = ca.Function(label, [x], outs, opts)
                 self.jit = True
