@@ -347,7 +347,8 @@ def _model_key(model: Model) -> str:
 
 def _compiled(eq: Equilibrium, crit: Criterion, names, base, wrt, jit,
               residual: bool = True) -> _Compiled | None:
-    key = (_model_key(eq.model), crit.name, repr(sorted(crit.params.items())), names,
+    key = (_model_key(eq.model), type(crit).__module__, type(crit).__qualname__, crit.name,
+           repr(sorted(crit.params.items())), names,
            np.asarray(base, float).tobytes(), wrt, bool(jit), bool(residual))
     with _COMPILED_LOCK:
         hit = _COMPILED.get(key)

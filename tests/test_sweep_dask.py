@@ -115,3 +115,14 @@ def test_dask_optimisation_criterion_and_plugin_equal_in_process():
             b = solve_batch(model, name, X, keys=["dtr", "drot"], chunk_size=4,
                             scheduler=client)
             np.testing.assert_array_equal(a.to_numpy(), b.to_numpy())
+
+
+def test_sweep_cli_with_local_scheduler(tmp_path):
+    pytest.importorskip("distributed")
+    a, b = tmp_path / "a.csv", tmp_path / "b.csv"
+    args = ["sweep", "default", "--grid", "dtr=-1:1:0.5", "--grid", "roll_right=0,2",
+            "--chunk-size", "3", "--no-progress"]
+    assert main([*args, "--out", str(a)]) == 0
+    assert main([*args, "--out", str(b), "--scheduler", "local:1"]) == 0
+    pd.testing.assert_frame_equal(pd.read_csv(a), pd.read_csv(b))
+    assert main([*args, "--scheduler", "local:x"]) == 2
