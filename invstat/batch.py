@@ -512,8 +512,8 @@ class _OptimisationBatch:
                                       p=ca.vertcat(form.p, extra))
             self._stage2 = _ClarabelRunner(get_backend("clarabel").compile(stage2), fresh=True)
         if self.kind == "clarabel":
-            # with a tie-break, the first-stage point matters: fresh solvers (see the runner)
-            self._first = _ClarabelRunner(prob, fresh=self.tie_break and self._may_tie())
+            # a possibly non-unique optimum: the point found matters, fresh solvers (runner)
+            self._first = _ClarabelRunner(prob, fresh=self._may_tie())
 
     def _may_tie(self) -> bool:
         """Whether the objective's Hessian can have a null direction with a force part."""
