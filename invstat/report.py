@@ -56,7 +56,7 @@ def print_result(res: Result, model: Model, console: Console | None = None) -> N
                      f"difference from the linear model "
                      f"{100 * info['max_relative_difference_from_linear']:.1f}%")
     if res.nonunique:
-        lines.append("non-unique optimum: a documented tie-break chose these forces")
+        lines.append(f"non-unique optimum: {res.message}")
     if res.indeterminate:
         lines.append(res.indeterminate)
     if res.status != "optimal":

@@ -25,6 +25,19 @@ def run(args) -> int:
         table.add_row(name, cls.description)
         if args.options:
             for opt in cls.option_table():
-                table.add_row("", f"  {opt.name} = {opt.default!r}: {opt.doc} ({opt.allowed})")
+                table.add_row("", f"  {opt.name} = {_toml(opt.default)}: {opt.doc} "
+                              f"({opt.allowed})")
     Console(soft_wrap=True).print(table)
     return 0
+
+
+def _toml(value) -> str:
+    """A default as the TOML literal a user would type after ``--option KEY=``."""
+    import tomli_w
+
+    if isinstance(value, dict):
+        return "{" + ", ".join(f"{k} = {_toml(v)}" for k, v in value.items()) + "}"
+    try:
+        return tomli_w.dumps({"v": value}).split("=", 1)[1].strip()
+    except (TypeError, ValueError):  # None or a non-TOML value
+        return "(unset)" if value is None else repr(value)
