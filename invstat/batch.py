@@ -988,7 +988,7 @@ def _client_for(scheduler):
             raise OptionError(f"scheduler {scheduler!r}: expected local:N with N a positive "
                               "integer number of worker processes")
         cluster = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True,
-                                           dashboard_address=None)
+                                           dashboard_address=":0")
         return distributed.Client(cluster), True
     try:
         return distributed.Client(text, timeout="10s"), True

@@ -87,7 +87,7 @@ def test_dask_local_cluster_equals_in_process():
     f1, j1, d1 = jacobian_batch(model, "spring", X, keys=keys, wrt=["dtr", "pitch_left"],
                                 chunk_size=150, diagnostics=True)
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=None) as cluster, \
+                                  dashboard_address=":0") as cluster, \
             distributed.Client(cluster) as client:
         f2, j2, d2 = jacobian_batch(model, "spring", X, keys=keys, wrt=["dtr", "pitch_left"],
                                     chunk_size=150, diagnostics=True, scheduler=client)
@@ -108,7 +108,7 @@ def test_dask_optimisation_criterion_and_plugin_equal_in_process():
     model = invstat.load_model("default")
     X = np.random.default_rng(8).uniform(-5, 5, (12, 2))
     with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                                  dashboard_address=None) as cluster, \
+                                  dashboard_address=":0") as cluster, \
             distributed.Client(cluster) as client:
         for name in ("min_stress_cubed", "min_force"):
             a = solve_batch(model, name, X, keys=["dtr", "drot"], chunk_size=4)
