@@ -9,19 +9,29 @@ stdout):
 code  meaning
 ====  ==========================================================================
 0     success (status ``optimal``)
-1     unexpected internal error (a bug: please report it)
-2     bad input: model file, plan, option, unknown criterion or command-line usage
+1     unexpected internal error (a bug: please report it; ``INVSTAT_DEBUG=1`` shows
+      the traceback)
+2     bad input: model file, plan, option, unknown criterion, command-line usage, or
+      a file that cannot be read or written
 3     mechanism: the supports and muscles cannot hold the load
 4     infeasible: the criterion's constraints cannot all be met
 5     solver failure or iteration limit
 6     answer printed but flagged ``optimal_inaccurate`` (residual above tolerance)
+130   interrupted (Ctrl-C); output files are written atomically, so none is half-written
 ====  ==========================================================================
+
+On codes 1-5 and 130 nothing is printed on stdout; the one-paragraph message on stderr starts
+with ``invstat: error:``. On 4-6 from a status (not an exception), the result is printed with its
+status and the message goes to stderr. Warnings (:class:`~invstat.errors.InvstatWarning`) go to
+stderr as ``invstat: warning: ...`` and do not change the exit code. See ``docs/errors.md``.
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
+import io
+import os
 import sys
 import tomllib
 import warnings
@@ -92,8 +102,10 @@ def add_option_argument(parser: argparse.ArgumentParser) -> None:
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one paragraph, exit 2
-        self.print_usage(sys.stderr)
-        sys.stderr.write(f"invstat: error: {message}\n")
+        usage = " ".join(self.format_usage().split()).removeprefix("usage: ")
+        where = "" if self.prog == "invstat" else f"{self.prog}: "
+        sys.stderr.write(f"invstat: error: {where}{message} (usage: {usage}; see "
+                         f"`{self.prog} --help`)\n")
         raise SystemExit(2)
 
 
@@ -120,23 +132,71 @@ def _showwarning(message, category, filename, lineno, file=None, line=None):
         pass
 
 
+class _StdoutBuffer(io.StringIO):
+    """Holds a command's stdout until it succeeds; looks like the real stream to rich."""
+
+    def __init__(self, real):
+        super().__init__()
+        self._real = real
+
+    def isatty(self) -> bool:
+        return bool(getattr(self._real, "isatty", lambda: False)())
+
+    @property
+    def encoding(self) -> str:
+        return getattr(self._real, "encoding", None) or "utf-8"
+
+
+def _paragraph(text: str) -> str:
+    return " ".join(str(text).split())
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``invstat`` command; returns the exit code."""
+    """Entry point of the ``invstat`` command; returns the exit code (see the module table).
+
+    A command's stdout is buffered and written only when it returns normally, so an error never
+    leaves partial output on stdout (a command module may set ``STREAM_STDOUT = True`` to write
+    directly, e.g. for long outputs; it then must not print before its work is done).
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
     old = warnings.showwarning
     warnings.showwarning = _showwarning
+    module = sys.modules.get(getattr(args._run, "__module__", ""), None)
+    real_stdout = sys.stdout
+    buffer = None if getattr(module, "STREAM_STDOUT", False) else _StdoutBuffer(real_stdout)
+    if buffer is not None:
+        sys.stdout = buffer
+    code = 1
     try:
-        return int(args._run(args) or 0)
+        code = int(args._run(args) or 0)
     except InvstatError as exc:
-        msg = " ".join(str(exc).split())
-        sys.stderr.write(f"invstat: error: {msg}\n")
+        sys.stderr.write(f"invstat: error: {_paragraph(exc)}\n")
         return exc.exit_code
     except KeyboardInterrupt:
-        sys.stderr.write("invstat: interrupted\n")
+        sys.stderr.write("invstat: error: interrupted; no output was written (files are "
+                         "replaced atomically, so earlier outputs are intact)\n")
         return 130
+    except OSError as exc:
+        where = f" {exc.filename!r}" if getattr(exc, "filename", None) else ""
+        sys.stderr.write(f"invstat: error: cannot read or write{where}: "
+                         f"{_paragraph(exc.strerror or exc)}\n")
+        return 2
+    except Exception as exc:
+        if os.environ.get("INVSTAT_DEBUG"):
+            raise
+        sys.stderr.write(f"invstat: error: internal error {type(exc).__name__}: "
+                         f"{_paragraph(exc)}. This is a bug in invstat or a plug-in; please "
+                         "report it with the command line (INVSTAT_DEBUG=1 shows the "
+                         "traceback)\n")
+        return 1
     finally:
+        sys.stdout = real_stdout
         warnings.showwarning = old
+    if buffer is not None:
+        real_stdout.write(buffer.getvalue())
+        real_stdout.flush()
+    return code
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -477,7 +477,18 @@ class _Checker:
         x = float(v)
         if not math.isfinite(x):
             self.fail(table, key, f"expected {expect}, got non-finite number {v!r}")
+        if abs(x) > tol.MAX_ABS_NUMBER:
+            self.fail(table, key, f"expected {expect}, got {v!r}, implausibly large (more than "
+                      f"{tol.MAX_ABS_NUMBER:.0e} in magnitude; lengths are mm, forces N)")
         return x
+
+    def names(self, raw: Mapping, table: str) -> None:
+        """Names become dotted parameter names (``muscles.NAME.pcsa``): no dots, not empty."""
+        for name in raw:
+            if not isinstance(name, str) or not name.strip() or "." in name:
+                self.fail(f"{table}.{name}", None, f"invalid name {name!r}: names must be "
+                          "non-empty and contain no '.' (they become parameter names such as "
+                          f"'{table}.NAME.x')")
 
     def vec3(self, v: Any, table, key, expect: str) -> Vec3:
         if not isinstance(v, list) or len(v) != 3:
@@ -531,6 +542,8 @@ def model_from_dict(data: Mapping[str, Any], *, file: str = "<dict>") -> Model:
 
     segments: dict[str, Segment] = {}
     raw_segments = top["segments"]
+    for tname in ("segments", "supports", "muscles", "loads"):
+        ck.names(top.get(tname, {}), tname)
     if not raw_segments:
         ck.fail("segments", None, "at least one segment is required")
     for name, raw in raw_segments.items():
@@ -597,6 +610,10 @@ def _warn_scale(model: Model, file: str) -> None:
     if 0 < extent < tol.IMPLAUSIBLE_EXTENT_MM:
         warnings.warn(f"{file}: the model's points span only {extent:.3g} mm; lengths must be "
                       "in mm (were metres or cm typed?)", InvstatWarning, stacklevel=3)
+    elif extent > tol.IMPLAUSIBLE_EXTENT_MAX_MM:
+        warnings.warn(f"{file}: the model's points span {extent:.3g} mm, implausibly large for a "
+                      "mandible; lengths must be in mm (were micrometres typed?)",
+                      InvstatWarning, stacklevel=3)
 
 
 def model_from_toml(text: str, *, file: str = "<string>") -> Model:

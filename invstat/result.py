@@ -191,6 +191,8 @@ def result_from_forces(eq, p, forces, *, criterion: str, status: str = "optimal"
         An ``"optimal"`` status whose equilibrium residual exceeds
         ``tolerances.EQUILIBRIUM_RTOL`` is downgraded to ``"optimal_inaccurate"`` with the
         residual in the message: results above the tolerance are never reported as optimal.
+        Non-finite forces under an ``"optimal"``/``"optimal_inaccurate"`` status become
+        ``"solver_error"``.
     reaction_scalars : (m,) float, optional
         Reactions found by the solver (e.g. with unilateral supports); default: minimum norm.
     **fields
@@ -211,6 +213,12 @@ def result_from_forces(eq, p, forces, *, criterion: str, status: str = "optimal"
         R = np.full((n_s, 3), np.nan)
         residual = math.nan
     loads = eq.numeric(p).load_forces
+    if not finite and status in ("optimal", "optimal_inaccurate"):
+        bad = [n for n, f in zip(eq.model.muscles, F, strict=True) if not math.isfinite(f)]
+        status = "solver_error"
+        message = (f"{message} " if message else "") + (
+            f"The solver returned non-finite forces for {', '.join(bad) or 'some muscles'}; "
+            "there is no answer to report.")
     if status == "optimal" and not (residual <= tol.EQUILIBRIUM_RTOL):
         status = "optimal_inaccurate"
         message = (f"{message} " if message else "") + (

@@ -280,7 +280,7 @@ class Equilibrium:
         for name, value in (params or {}).items():
             if name in PLAN_KEYS:
                 raise PlanError(f"{name!r} is a plan key; pass it in the plan, not in params")
-            p[self.index(name)] = float(value)
+            p[self.index(name)] = _check_param(name, value)
         return p
 
     def numeric(self, p: Sequence[float]) -> NumericStatics:
@@ -288,7 +288,8 @@ class Equilibrium:
         out = [np.asarray(v, float) for v in self._numeric(np.asarray(p, float))]
         A_F, A_R, w, N, G, h, c, pcsa, fmax, ell, ins, org, lf, lp, sp = out
         return NumericStatics(A_F=A_F, A_R=A_R, w=w.ravel(), N=N.reshape(6, self.k),
-                              G=G.reshape(self.k, -1), h=h.reshape(self.k), stiffness=c.ravel(),
+                              G=G.reshape(self.k, self.n_muscles), h=h.reshape(self.k),
+                              stiffness=c.ravel(),
                               pcsa=pcsa.ravel(), fmax=fmax.ravel(), line_length=ell.ravel(),
                               insertion=ins.reshape(-1, 3), origin=org.reshape(-1, 3),
                               load_forces=lf.reshape(-1, 3), load_points=lp.reshape(-1, 3),
@@ -364,13 +365,47 @@ class Equilibrium:
                 f"model{axis}: equal and opposite parts of {'; '.join(parts)} balance each other; "
                 "the minimum-norm split is reported")
 
+    def check_geometry(self, p) -> None:
+        """Raise :class:`PlanError` if a plan (or parameter override) makes the statics undefined.
+
+        A muscle whose insertion is moved onto its origin has no line of action, and one moved
+        past its origin (its line turns by more than 90 degrees from the nominal one) would pull
+        the wrong way; both are errors naming the muscle, never NaN forces. Any other non-finite
+        entry of the statics is an error too.
+        """
+        s = self.numeric(p)
+        s0 = self.numeric(self.p0) if not np.array_equal(p, self.p0) else s
+        names = list(self.model.muscles)
+        what = _describe_change(self, p)
+        for i, name in enumerate(names):
+            ell = float(s.line_length[i])
+            if not ell >= tol.COINCIDENT_MM:
+                raise PlanError(
+                    f"{what} would move the insertion of muscle {name!r} onto its origin "
+                    f"(line length {ell:.3g} mm); a muscle needs a line of action: use a smaller "
+                    "displacement or check the muscle's origin and insertion")
+            u = (s.origin[i] - s.insertion[i]) / ell
+            u0 = (s0.origin[i] - s0.insertion[i]) / float(s0.line_length[i])
+            cosang = float(np.clip(u @ u0, -1.0, 1.0))
+            if cosang < 0.0:
+                raise PlanError(
+                    f"{what} would move the insertion of muscle {name!r} past its origin: its "
+                    f"line of action turns by {np.degrees(np.arccos(cosang)):.1f} deg (more than "
+                    "90) and the muscle would pull the other way; use a smaller displacement")
+        for label, arr in (("muscle wrenches", s.A_F), ("support wrenches", s.A_R),
+                           ("load wrench", s.w), ("reduced equilibrium", s.G), ("", s.h)):
+            if not np.all(np.isfinite(arr)):
+                raise PlanError(f"{what} would make the {label or 'reduced equilibrium'} "
+                                "non-finite; check the plan and parameter values")
+
     def check_mechanism(self, p, *, rtol: float = tol.RANK_RTOL) -> None:
         """Raise :class:`MechanismError` if the muscles cannot hold every motion the supports
         allow (a zero or rank-deficient ``G``).
 
         The message names the free motion (as a rotation axis and translation) and, for a
-        hinge, the moment arms.
+        hinge, the moment arms. The geometry is checked first (:meth:`check_geometry`).
         """
+        self.check_geometry(p)
         s = self.numeric(p)
         if self.k == 0:
             return
@@ -424,6 +459,43 @@ class Equilibrium:
                     raise PlanError(f"plan key {name!r} needs a pivot in [segments.{seg}]")
             idx.append(self.index(name))
         return idx
+
+
+#: Model parameters that must stay > 0 (by the last part of their dotted name) or >= 0.
+_POSITIVE_PARAMS = ("pcsa", "length", "stiffness", "max_stress")
+_NONNEGATIVE_PARAMS = ("magnitude",)
+
+
+def _check_param(name: str, value) -> float:
+    """A model-parameter override as a float, checked like the model file checks it."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise PlanError(f"parameter {name!r} must be a number, got {value!r}")
+    x = float(value)
+    last = name.rsplit(".", 1)[-1]
+    if not np.isfinite(x):
+        raise PlanError(f"parameter {name!r} must be finite, got {value!r}")
+    if last in _POSITIVE_PARAMS and not x > 0:
+        raise PlanError(f"parameter {name!r} must be > 0, got {value!r}")
+    if last in _NONNEGATIVE_PARAMS and not x >= 0:
+        raise PlanError(f"parameter {name!r} must be >= 0, got {value!r}")
+    return x
+
+
+def _describe_change(eq: Equilibrium, p) -> str:
+    """``"the plan dtr=5, drot=-2"`` / ``"the parameter values ..."`` for error messages."""
+    p = np.asarray(p, float)
+    changed = [(n, float(v)) for n, v, v0 in zip(eq.p_names, p, eq.p0, strict=True) if v != v0]
+    if not changed:
+        return "the model's nominal geometry"
+    plan = [f"{n}={v:g}" for n, v in changed if n in PLAN_KEYS]
+    other = [f"{n}={v:g}" for n, v in changed if n not in PLAN_KEYS]
+    parts = []
+    if plan:
+        parts.append("the plan " + ", ".join(plan))
+    if other:
+        parts.append("the parameter values " + ", ".join(other[:4])
+                     + (", ..." if len(other) > 4 else ""))
+    return " with ".join(parts)
 
 
 _CACHE: OrderedDict[int, tuple[Model, Equilibrium]] = OrderedDict()

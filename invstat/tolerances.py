@@ -22,3 +22,8 @@ REFERENCE_LENGTH_MM = 100.0
 IMPLAUSIBLE_EXTENT_MM = 5.0
 #: Unit vectors in ``[frame]`` must be unit and orthogonal to this tolerance (after normalising).
 FRAME_ORTHOGONALITY = 1e-3
+#: Coordinates whose extent is above this (mm) look like micrometres (or a wrong unit): warn.
+IMPLAUSIBLE_EXTENT_MAX_MM = 1000.0
+#: Any number in a model file larger than this in magnitude is rejected (it would overflow the
+#: statics long before it could be a real length, force or stiffness).
+MAX_ABS_NUMBER = 1e9

@@ -1,0 +1,18 @@
+"""Shared pytest configuration: hypothesis profiles.
+
+Select one with ``HYPOTHESIS_PROFILE``: ``ci`` (default, bounded examples, a couple of minutes in
+total on 2 cores), ``dev`` (a few times more) or ``long`` (thorough local runs).
+"""
+
+from __future__ import annotations
+
+import os
+
+from hypothesis import HealthCheck, settings
+
+_common = {"deadline": None, "suppress_health_check": [HealthCheck.too_slow],
+           "print_blob": True}
+settings.register_profile("ci", max_examples=12, derandomize=True, **_common)
+settings.register_profile("dev", max_examples=50, **_common)
+settings.register_profile("long", max_examples=500, **_common)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
