@@ -8,11 +8,13 @@ from __future__ import annotations
 
 import os
 
-from hypothesis import HealthCheck, settings
+from hypothesis import HealthCheck, Phase, settings
 
 _common = {"deadline": None, "suppress_health_check": [HealthCheck.too_slow],
            "print_blob": True}
-settings.register_profile("ci", max_examples=12, derandomize=True, **_common)
+# CI: reproducible examples, no shrinking (a failure is reported as found, quickly)
+settings.register_profile("ci", max_examples=12, derandomize=True,
+                          phases=(Phase.explicit, Phase.reuse, Phase.generate), **_common)
 settings.register_profile("dev", max_examples=50, **_common)
 settings.register_profile("long", max_examples=500, **_common)
 settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "ci"))
