@@ -47,6 +47,7 @@ COMMANDS = {
     "model": "model",
     "criteria": "criteria",
     "calibrate": "calibrate",
+    "compare": "compare",
 }
 
 #: Result status -> exit code.
