@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 import time
+import types
 from dataclasses import dataclass, field
 from typing import ClassVar
 
@@ -231,6 +232,20 @@ class ClarabelProblem:
         P, q, A, b, c = self.data(p)
         solver = clarabel.DefaultSolver(P, q, A, b, self.cones(), self.settings(**settings))
         sol = solver.solve()
+        sigma = max(1.0, float(np.max(np.abs(b), initial=0.0)))
+        if str(sol.status).split(".")[-1] != "Solved" and sigma > 1.0:
+            # Clarabel 0.11 can stall (MaxIterations) on simple QPs whose solution is
+            # O(100-1000) N, e.g. min_energy on a three-muscle hinge under 400 N. Retry for
+            # y = x / sigma: objective / sigma and A y + s / sigma = b / sigma are an exact
+            # reformulation; x and s are mapped back.
+            again = clarabel.DefaultSolver(P * sigma, q, A, b / sigma, self.cones(),
+                                           self.settings(**settings)).solve()
+            if str(again.status).split(".")[-1] == "Solved":
+                sol = types.SimpleNamespace(
+                    status=again.status, x=sigma * np.asarray(again.x, float),
+                    z=np.asarray(again.z, float), s=sigma * np.asarray(again.s, float),
+                    iterations=sol.iterations + again.iterations,
+                    solve_time=sol.solve_time + again.solve_time)
         return self.solution(sol, P, q, A, b, c)
 
     def solver(self, p, **settings):

@@ -85,6 +85,16 @@ def _maybe_nonunique(form: Formulation, Hf, p, xs) -> bool:
     return bool(np.max(np.abs(null[form.force_index, :]), initial=0.0) > 1e-6)
 
 
+def _balance(eq, form: Formulation, p, x) -> float:
+    """Relative equilibrium residual of a solution vector (as ``result_from_forces`` has it)."""
+    F = np.asarray(x, float)[form.force_index]
+    if not np.all(np.isfinite(F)):
+        return math.inf
+    r = (np.asarray(x, float)[form.reaction_index] if form.reaction_index is not None
+         else eq.reactions(F, p))
+    return eq.residual(F, r, p)
+
+
 def _tie_break(crit, eq, form, p, xs, fun):
     """Second stage: min |F|^2 over the optimal set, and the force ranges over it."""
     cache_key = "tie"
@@ -153,10 +163,14 @@ def solve_formulation(crit, eq, p) -> Result:
             and _maybe_nonunique(form, fns["H"], p, x)):
         s2, lo, hi = _tie_break(crit, eq, form, p, x, sol.fun)
         if s2.status in ("optimal", "optimal_inaccurate"):
-            x = s2.x
-            scale = max(float(np.max(np.abs(x[form.force_index]), initial=0.0)), 1.0)
+            scale = max(float(np.max(np.abs(s2.x[form.force_index]), initial=0.0)), 1.0)
             width = hi - lo
             nonunique = bool(np.nanmax(width, initial=0.0) > tol.NONUNIQUE_RTOL * scale)
+            # the second stage's relaxed face rows carry large numbers (grad f . x*), so its
+            # equilibrium can be less accurate than the first stage's: where the optimum is
+            # unique anyway, keep the first stage unless the second balances the load as well
+            if nonunique or _balance(eq, form, p, s2.x) <= tol.EQUILIBRIUM_RTOL:
+                x = s2.x
             info["force_ranges"] = {m: [float(a), float(b)]
                                     for m, a, b in zip(eq.model.muscles, lo, hi, strict=True)}
             info["tie_break"] = "min_norm"
