@@ -1,0 +1,131 @@
+"""Regression examples found by tests/test_properties.py in the optimisation criteria.
+
+Each model is a rounded copy of a hypothesis example that failed before the fix named in the
+test; they run in well under a second.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import invstat
+from invstat import tolerances as tol
+
+FRAME = {"anterior": [0.0, 1.0, 0.0], "superior": [0.0, 0.0, 1.0]}
+
+#: min_energy: Clarabel 0.11 stalled at MaxIterations (status iteration_limit) on this
+#: three-muscle hinge under 728 N; fixed by the rescaled retry in ClarabelProblem.solve.
+STALLED_QP = {'name': 'stalled',
+ 'frame': {'anterior': [0.0, 1.0, 0.0], 'superior': [0.0, 0.0, 1.0]},
+ 'segments': {'body': {}},
+ 'supports': {'joint_a': {'segment': 'body', 'point': [55.8296, 0.5563, 0.8422]},
+              'joint_b': {'segment': 'body', 'point': [-55.8296, 0.5563, 0.8422]}},
+ 'muscles': {'m0': {'segment': 'body',
+                    'insertion': [0.0, 10.265, -2.1589],
+                    'origin': [13.9363, -1.3706, 43.8432],
+                    'pcsa': 2.4448,
+                    'stiffness': 6.2752,
+                    'max_stress': 40.0},
+             'm1': {'segment': 'body',
+                    'insertion': [17.6413, 19.1016, 2.792],
+                    'origin': [28.1703, 4.8406, 82.4591],
+                    'pcsa': 5.3802,
+                    'stiffness': 24.1921,
+                    'max_stress': 40.0},
+             'm2': {'segment': 'body',
+                    'insertion': [0.0, 46.1309, -8.459],
+                    'origin': [-1.0, 50.5436, 49.1366],
+                    'pcsa': 2.9342,
+                    'stiffness': 5.7687,
+                    'max_stress': 40.0}},
+ 'loads': {'bite': {'segment': 'body',
+                    'point': [20.124, 54.3961, 7.1212],
+                    'direction': [0.0, -0.0001, -1.0],
+                    'magnitude': 727.6588}}}
+
+#: weighted (min_force + 0.01 min_joint_reaction): the tie-break stage replaced an exact first
+#: stage by one with equilibrium residual 1.3e-7 (optimal_inaccurate) although the optimum is
+#: unique; fixed in optimise.solve_formulation (keep the first stage then).
+TIE_BREAK = {'name': 'tie-break',
+ 'frame': {'anterior': [-0.957612, -0.059713, -0.281806],
+           'superior': [0.046405, 0.933524, -0.3555]},
+ 'segments': {'body': {}},
+ 'supports': {'joint_a': {'segment': 'body',
+                          'point': [-18.359731, -6.518512, -77.739318],
+                          'directions': [[0.2843, -0.353508, -0.891182],
+                                         [-0.957612, -0.059713, -0.281806],
+                                         [0.046405, 0.933524, -0.3555]]},
+              'joint_b': {'segment': 'body',
+                          'point': [-50.873983, 33.910789, 24.181563],
+                          'directions': [[0.2843, -0.353508, -0.891182],
+                                         [-0.957612, -0.059713, -0.281806],
+                                         [0.046405, 0.933524, -0.3555]]}},
+ 'muscles': {'m0': {'segment': 'body',
+                    'insertion': [-32.794474, 3.840658, -52.420944],
+                    'origin': [-22.89194, 73.743463, -76.990473],
+                    'pcsa': 3.272818,
+                    'stiffness': 11.273182,
+                    'max_stress': 40.0},
+             'm1': {'segment': 'body',
+                    'insertion': [-72.756943, 6.400292, -57.088292],
+                    'origin': [-67.575012, 57.286509, -85.479691],
+                    'pcsa': 2.993091,
+                    'stiffness': 11.0,
+                    'max_stress': 40.0},
+             'm2': {'segment': 'body',
+                    'insertion': [-52.514904, 3.846914, -37.499019],
+                    'origin': [-32.038179, 54.770546, -53.150925],
+                    'pcsa': 2.550207,
+                    'stiffness': 15.16617,
+                    'max_stress': 40.0},
+             'm3': {'segment': 'body',
+                    'insertion': [-59.263057, 11.228662, -33.662593],
+                    'origin': [-50.800144, 55.323553, -65.285648],
+                    'pcsa': 3.780454,
+                    'stiffness': 23.167066,
+                    'max_stress': 40.0},
+             'm4': {'segment': 'body',
+                    'insertion': [-75.915128, -2.392799, -33.571576],
+                    'origin': [-71.745504, 51.122972, -59.080213],
+                    'pcsa': 5.938019,
+                    'stiffness': 15.740865,
+                    'max_stress': 40.0},
+             'm5': {'segment': 'body',
+                    'insertion': [-46.130038, -3.727406, -74.035029],
+                    'origin': [-42.417615, 70.954482, -102.475028],
+                    'pcsa': 3.506795,
+                    'stiffness': 18.028022,
+                    'max_stress': 40.0}},
+ 'loads': {'bite': {'segment': 'body',
+                    'point': [-61.503758, 2.737102, -59.066397],
+                    'direction': [-0.293341, -0.976076, 0.211526],
+                    'magnitude': 240.961944}}}
+
+
+def test_min_energy_does_not_stall():
+    model = invstat.model_from_dict(STALLED_QP)
+    res = invstat.solve(model, "min_energy")
+    assert res.status == "optimal", res.message
+    assert res.residual < tol.EQUILIBRIUM_RTOL
+    # no spring is compressed here, so min_energy equals the spring answer
+    spring = invstat.solve(model, "spring")
+    assert spring.x.min() > 0
+    np.testing.assert_allclose(res.x, spring.x, rtol=1e-6)
+    assert res.x == pytest.approx([97.699, 834.46, 497.85], rel=1e-4)
+
+
+@pytest.mark.parametrize("backend", ["clarabel", "ipopt"])
+def test_min_energy_backends_agree(backend):
+    model = invstat.model_from_dict(STALLED_QP)
+    res = invstat.solve(model, "min_energy", options={"backend": backend})
+    assert res.status == "optimal", res.message
+    np.testing.assert_allclose(res.x, invstat.solve(model, "spring").x, rtol=1e-6)
+
+
+def test_weighted_unique_optimum_keeps_its_accuracy():
+    res = invstat.solve(invstat.model_from_dict(TIE_BREAK), "weighted")
+    assert res.status == "optimal", res.message
+    assert res.residual < tol.EQUILIBRIUM_RTOL
+    assert not res.nonunique
+    assert res.x.min() >= 0
