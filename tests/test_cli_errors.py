@@ -114,6 +114,9 @@ def files(tmp_path_factory):
                 if k in e:
                     e[k] = [v / 1000 for v in e[k]]
     (d / "metres.toml").write_text(tomli_w.dumps(metres))
+    lift = copy.deepcopy(good)
+    lift["loads"]["bite"]["direction"] = [0.0, 0.0, 1.0]
+    (d / "lift.toml").write_text(tomli_w.dumps(lift))
     (d / "afile").write_text("not a folder")
     return d
 
@@ -238,3 +241,17 @@ def test_failed_calibration_leaves_earlier_output(env, files, tmp_path):
     assert_error(bad, 2, r"unknown reference muscle 'nope'")
     assert out.read_text() == before
     assert sorted(p.name for p in tmp_path.iterdir()) == ["cal.toml"]
+
+
+def test_infeasible_status_exit_code(env, files):
+    """A tension-only criterion under a load that lifts the jaw: status infeasible, exit 4, no
+    forces in the JSON and the diagnosis on stderr."""
+    proc = run(["solve", str(files / "lift.toml"), "-c", "min_force", "--json"], env)
+    assert proc.returncode == 4
+    out = json.loads(proc.stdout)
+    assert out["status"] == "infeasible" and out["muscle_forces"] is None
+    assert proc.stderr.startswith("invstat: infeasible: criterion 'min_force': infeasible: "
+                                  "tension only")
+    spring = run(["solve", str(files / "lift.toml"), "--json"], env)
+    assert spring.returncode == 0
+    assert all(f < 0 for f in json.loads(spring.stdout)["muscle_forces"].values())

@@ -12,7 +12,6 @@ import pytest
 import invstat
 from invstat import tolerances as tol
 
-FRAME = {"anterior": [0.0, 1.0, 0.0], "superior": [0.0, 0.0, 1.0]}
 
 #: min_energy: Clarabel 0.11 stalled at MaxIterations (status iteration_limit) on this
 #: three-muscle hinge under 728 N; fixed by the rescaled retry in ClarabelProblem.solve.

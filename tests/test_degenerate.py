@@ -185,3 +185,63 @@ def test_coincident_tolerance_is_the_documented_one():
     with pytest.raises(ModelFileError, match="coincide"):
         model([{"insertion": [0.0, 30.0, 0.0], "origin": [0.0, 30.0, eps / 2],
                 "stiffness": 1.0}])
+
+
+# -- the same cases under every registered criterion -------------------------------------------
+CRITERIA = invstat.available_criteria()
+TENSION_ONLY = [c for c in CRITERIA if c != "spring"]
+
+
+@pytest.mark.parametrize("name", TENSION_ONLY)
+def test_lifting_load_is_infeasible_for_tension_only_criteria(name):
+    d = hinge(SEVERAL)
+    d["loads"]["bite"]["direction"] = [0.0, 0.0, 1.0]
+    res = invstat.solve(invstat.model_from_dict(d), name)
+    assert res.status == "infeasible"
+    assert not res.success
+    assert f"criterion {name!r}: infeasible: tension only" in res.message
+    assert np.isnan(res.x).all()  # no forces are reported for an infeasible problem
+    assert res.to_dict()["muscle_forces"] is None
+
+
+@pytest.mark.parametrize("name", CRITERIA)
+def test_zero_load_gives_zero_forces_every_criterion(name):
+    res = invstat.solve(several_model(bite=0.0), name)
+    assert res.status == "optimal", res.message
+    np.testing.assert_allclose(res.x, 0.0, atol=1e-9)
+    np.testing.assert_allclose(res.reactions, 0.0, atol=1e-8)
+
+
+@pytest.mark.parametrize("name", CRITERIA)
+def test_huge_load_every_criterion(name):
+    res = invstat.solve(several_model(bite=1e6), name)
+    assert res.status == "optimal", res.message
+    assert res.residual < tol.EQUILIBRIUM_RTOL
+    m = several_model(bite=1e6)
+    assert moment_arms(m) @ res.x == pytest.approx(-bite_moment(m), rel=1e-8)
+    small = invstat.solve(several_model(bite=100.0), name)
+    if name in ("spring", "min_force_squared", "min_energy", "min_max_activation"):
+        np.testing.assert_allclose(res.x, 1e4 * small.x, rtol=1e-6, atol=1e-6 * 1e6)
+
+
+@pytest.mark.parametrize("name", CRITERIA)
+def test_zero_arm_muscle_every_criterion(name):
+    m = model([vertical_muscle(30.0, stiffness=10.0, pcsa=2.0),
+               vertical_muscle(0.0, x=10.0, stiffness=10.0, pcsa=2.0)])
+    res = invstat.solve(m, name)
+    assert res.status == "optimal", res.message
+    assert res.muscle_forces["m0"] == pytest.approx(200.0, rel=1e-7)
+    if name == "spring":
+        assert abs(res.muscle_forces["m1"]) < 1e-9
+    elif not res.nonunique:
+        # interior-point accuracy: the idle muscle's force is resolved to ~sqrt(gap tolerance)
+        # of the largest force (8e-4 N of 200 N under min_force_squared with Clarabel)
+        assert abs(res.muscle_forces["m1"]) < 1e-5 * 200.0
+
+
+@pytest.mark.parametrize("name", CRITERIA)
+def test_mechanism_every_criterion(name):
+    m = model([vertical_muscle(0.0, x=10.0, stiffness=10.0),
+               vertical_muscle(0.0, x=-20.0, stiffness=5.0)])
+    with pytest.raises(MechanismError, match="the model is a mechanism"):
+        invstat.solve(m, name)
