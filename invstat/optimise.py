@@ -149,7 +149,8 @@ def solve_formulation(crit, eq, p) -> Result:
         msg = (f"the {sol.solver} backend stopped with {sol.native_status} "
                f"({sol.status}); {sol.message or 'no usable solution'}. ")
         if sol.status == "iteration_limit":
-            msg += "Try backend=\"ipopt\" or check the model's scale."
+            msg += ("Try backend=\"ipopt\" or check the model's scale." if sol.solver != "ipopt"
+                    else "Check the model's scale and the criterion's options.")
         return result_from_forces(eq, p, np.full(n, np.nan), status=sol.status, message=msg,
                                   info=info, **common)
     x = sol.x

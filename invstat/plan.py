@@ -29,6 +29,7 @@ import casadi as ca
 import numpy as np
 
 from .errors import PlanError
+from .tolerances import MAX_ABS_NUMBER
 
 __all__ = ["PLAN_KEYS", "PLAN_SEGMENTS", "PLAN_UNITS", "rotation_matrix", "segment_motions",
            "validate_plan"]
@@ -76,6 +77,9 @@ def validate_plan(plan: Mapping[str, float] | None, model=None) -> dict[str, flo
                             f"{value!r}")
         if not math.isfinite(float(value)):
             raise PlanError(f"plan key {key!r} must be finite, got {value!r}")
+        if abs(float(value)) > MAX_ABS_NUMBER:
+            raise PlanError(f"plan key {key!r} is implausibly large ({value!r} "
+                            f"{PLAN_UNITS[key]}; at most {MAX_ABS_NUMBER:.0e} in magnitude)")
         out[key] = float(value)
     if model is not None:
         for key, value in out.items():

@@ -13,7 +13,7 @@ from hypothesis import HealthCheck, Phase, settings
 _common = {"deadline": None, "suppress_health_check": [HealthCheck.too_slow],
            "print_blob": True}
 # CI: reproducible examples, no shrinking (a failure is reported as found, quickly)
-settings.register_profile("ci", max_examples=12, derandomize=True,
+settings.register_profile("ci", max_examples=25, derandomize=True,
                           phases=(Phase.explicit, Phase.reuse, Phase.generate), **_common)
 settings.register_profile("dev", max_examples=50, **_common)
 settings.register_profile("long", max_examples=500, **_common)

@@ -12,7 +12,6 @@ import pytest
 import invstat
 from invstat import tolerances as tol
 
-
 #: min_energy: Clarabel 0.11 stalled at MaxIterations (status iteration_limit) on this
 #: three-muscle hinge under 728 N; fixed by the rescaled retry in ClarabelProblem.solve.
 STALLED_QP = {'name': 'stalled',

@@ -168,6 +168,7 @@ def test_spring_needs_stiffness():
     ({"dtr": True}, r"plan key 'dtr' must be a number"),
     ({"drot": math.nan}, r"plan key 'drot' must be finite"),
     ({"drot": math.inf}, r"plan key 'drot' must be finite"),
+    ({"dtr": 1e300}, r"plan key 'dtr' is implausibly large \(1e\+300 mm; at most 1e\+09"),
     ([("dtr", 1.0)], r"a plan must be a mapping"),
 ])
 def test_plan_errors(plan, pattern):

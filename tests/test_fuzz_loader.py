@@ -14,6 +14,7 @@ import copy
 import math
 import warnings
 
+import numpy as np
 import pytest
 import tomli_w
 from hypothesis import given, settings
@@ -198,3 +199,25 @@ def test_text_corruption_never_escapes_the_error_vocabulary(case):
 def test_small_broken_files(text):
     with pytest.raises(ModelFileError, match=r"^f\.toml"):
         invstat.model_from_toml(text, file="f.toml")
+
+
+PLAN_VALUES = st.one_of(
+    st.floats(-30.0, 30.0), st.floats(allow_nan=True, allow_infinity=True),
+    st.sampled_from([0, 1, -1, 1e6, -1e6, 1e300, 180.0, 360.0, 720.0]),
+    st.sampled_from(["5", None, True, [1.0], {"a": 1}]))
+PLAN_KEYS_FUZZ = st.sampled_from([*invstat.PLAN_KEYS, "dtrr", "yaw", "DTR", ""])
+
+
+@settings(max_examples=4 * settings.default.max_examples)
+@given(st.dictionaries(PLAN_KEYS_FUZZ, PLAN_VALUES, max_size=4))
+def test_random_plans_give_an_answer_or_a_plan_error(plan):
+    """Any plan: a finite, balanced answer or invstat's own error; never NaN, never another
+    exception type."""
+    try:
+        res = invstat.solve("default", "spring", plan=plan)
+    except InvstatError:
+        return
+    assert np.all(np.isfinite(res.x)), (plan, res.x)
+    assert res.status in ("optimal", "optimal_inaccurate")
+    if res.success:
+        assert res.residual < invstat.tolerances.EQUILIBRIUM_RTOL

@@ -98,3 +98,27 @@ def test_finite_spring_non_convergence_raises(monkeypatch):
 def test_finite_spring_converges_normally():
     res = invstat.solve("default", "spring", options={"finite": True})
     assert res.status == "optimal" and res.residual < tol.EQUILIBRIUM_RTOL
+
+
+def test_clarabel_iteration_limit_is_reported(monkeypatch):
+    """An optimisation criterion whose conic solver hits its iteration limit (also on the
+    rescaled retry) reports ``iteration_limit`` with no forces, never an answer."""
+    from invstat import backends
+
+    monkeypatch.setitem(backends.CLARABEL_SETTINGS, "max_iter", 1)
+    res = invstat.solve(several_model(), "min_force_squared")
+    assert res.status == "iteration_limit" and not res.success
+    assert "MaxIterations" in res.message
+    assert np.isnan(res.x).all()
+    assert res.to_dict()["muscle_forces"] is None
+
+
+def test_ipopt_iteration_limit_is_reported(monkeypatch):
+    from invstat import backends
+
+    monkeypatch.setitem(backends.IPOPT_OPTIONS, "ipopt.max_iter", 1)
+    res = invstat.solve(several_model(), "min_stress_cubed")
+    assert res.status == "iteration_limit" and not res.success
+    assert res.message.startswith("the ipopt backend stopped with Maximum_Iterations_Exceeded")
+    assert 'Try backend="ipopt"' not in res.message  # it is already ipopt
+    assert np.isnan(res.x).all()
