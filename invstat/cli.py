@@ -48,6 +48,8 @@ COMMANDS = {
     "criteria": "criteria",
     "calibrate": "calibrate",
     "compare": "compare",
+    "mesh": "mesh",
+    "show": "show",
 }
 
 #: Result status -> exit code.

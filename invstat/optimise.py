@@ -174,7 +174,7 @@ def solve_formulation(crit, eq, p) -> Result:
                 x = s2.x
             info["force_ranges"] = {m: [float(a), float(b)]
                                     for m, a, b in zip(eq.model.muscles, lo, hi, strict=True)}
-            info["tie_break"] = "min_norm"
+            info["tie_break"] = "min_norm (second stage and range LPs: clarabel)"
             if nonunique:
                 free = [m for m, w_ in zip(eq.model.muscles, width, strict=True)
                         if w_ > tol.NONUNIQUE_RTOL * scale]

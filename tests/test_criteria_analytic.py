@@ -121,7 +121,8 @@ def test_min_energy_equals_spring_without_compression():
 
 def test_min_energy_needs_stiffness():
     mdl = model([vertical_muscle(30.0)])
-    with pytest.raises(invstat.ModelFileError, match="needs a stiffness for every muscle"):
+    with pytest.raises(invstat.ModelFileError,
+                       match=r"criterion 'min_energy' needs a stiffness for every muscle"):
         invstat.solve(mdl, "min_energy")
 
 
@@ -306,12 +307,124 @@ def test_compiled_backends_reuse():
     prob = crit.compiled(eq)
     solver, data = prob.solver(eq.p0)
     first = prob.resolve(solver, data)
-    P, q, A, b, c = prob.data(p2)
+    _, q, _, b, _ = prob.data(p2)
     again = prob.resolve(solver, data, q=q, b=b)
     np.testing.assert_allclose(again.x, prob.solve(p2).x, rtol=1e-8)
     np.testing.assert_allclose(again.x, 1.7 * first.x, rtol=1e-8)
+    # a new geometry (P, A change too) through the same native solver
+    p3 = eq.parameter_vector(params={"muscles.a.insertion.y": 35.0})
+    np.testing.assert_allclose(prob.resolve(solver, data, p=p3).x, prob.solve(p3).x, rtol=1e-8)
     cubed = invstat.make_criterion("min_stress_cubed").compiled(eq)
     cold = cubed.solve(eq.p0)
     warm = cubed.solve(p2, warm_start=True)
     np.testing.assert_allclose(warm.x, 1.7 * cold.x, rtol=1e-8)
     assert warm.nit <= cold.nit
+
+
+def test_status_maps_cover_the_native_vocabularies():
+    import clarabel
+
+    from invstat.backends import CLARABEL_STATUS, IPOPT_STATUS
+
+    natives = [k for k in vars(clarabel.SolverStatus) if k[0].isupper()]
+    assert natives and set(natives) <= set(CLARABEL_STATUS)
+    assert set(CLARABEL_STATUS.values()) <= set(invstat.STATUSES)
+    assert set(IPOPT_STATUS.values()) <= set(invstat.STATUSES)
+
+
+def test_unbounded_plugin_is_a_solver_error_without_forces():
+    import casadi as ca
+
+    class MaxForce(invstat.OptimisationCriterion):
+        name = "test_max_force"
+        description = "maximise the total force (unbounded without upper bounds)"
+
+        def objective(self, b):
+            return -ca.sum1(b.F)
+
+    mdl = model([*MUSCLES, NEG])  # the muscle behind the hinge lets the others grow without end
+    res = invstat.solve(mdl, MaxForce())
+    assert res.status == "solver_error" and np.all(np.isnan(res.x))
+    assert "DualInfeasible" in res.message and "unbounded" in res.message
+    # with the upper bounds it is a bounded LP
+    bounded = invstat.solve(mdl, MaxForce(upper_bounds=True))
+    assert bounded.status == "optimal"
+    assert bounded.fun == pytest.approx(-np.sum(bounded.x), rel=1e-9)
+
+
+def test_plugin_objective_errors_are_clear():
+    import casadi as ca
+
+    class Vector(invstat.OptimisationCriterion):
+        name = "test_vector"
+
+        def objective(self, b):
+            return b.F
+
+    class Stray(invstat.OptimisationCriterion):
+        name = "test_stray"
+
+        def objective(self, b):
+            return ca.sum1(b.F) + ca.SX.sym("stray")
+
+    with pytest.raises(TypeError, match=r"must return a scalar.*casadi.sum1"):
+        invstat.solve(model(), Vector())
+    with pytest.raises(TypeError, match=r"symbols that are not decision variables.*stray"):
+        invstat.solve(model(), Stray())
+
+
+@pytest.mark.parametrize("name", ["min_force", "min_force_squared", "min_stress_cubed",
+                                  "min_max_activation", "min_energy", "min_joint_reaction"])
+def test_mirror_image_swaps_the_sides(name):
+    # the tie-break is deterministic and has no side preference: the mirrored model (bite on
+    # the left) gives the mirrored forces
+    from problems import mirror_model, swap_side
+
+    model = invstat.load_model("default")
+    a = invstat.solve(model, name)
+    b = invstat.solve(mirror_model(model), name)
+    fb = b.muscle_forces
+    swapped = np.array([fb[swap_side(m)] for m in a.muscle_names])
+    np.testing.assert_allclose(swapped, a.x, rtol=1e-6, atol=1e-6 * a.x.max())
+    assert a.nonunique == b.nonunique
+    np.testing.assert_array_equal(invstat.solve(model, name).x, a.x)  # deterministic
+
+
+def test_formulation_views():
+    eq = invstat.equilibrium(model())
+    form = invstat.make_criterion("min_max_activation", upper_bounds=True,
+                                  friction=0.5).formulate(eq)
+    n, m = eq.n_muscles, eq.n_reactions
+    assert form.nx == n + m + 1 and form.variable_names[-1] == "t"
+    assert form.equalities.numel() == 6  # full equilibrium: the cones need the reactions
+    assert form.inequalities.numel() == 3 * n  # tension, upper bounds, epigraph
+    assert len(form.cones) == 2 and all(c.numel() == 3 for c in form.cones)
+    x = np.arange(form.nx, dtype=float)
+    np.testing.assert_array_equal(form.forces(x), np.arange(n))
+    np.testing.assert_array_equal(form.reactions(x), np.arange(n, n + m))
+    assert form.groups == ("equilibrium", "tension", "upper_bounds", "friction", "epigraph")
+
+
+def test_compiled_ipopt_problem_is_differentiable_in_p():
+    # the interface the sensitivity work builds on: nlpsol of the eliminated formulation,
+    # symbolic in p, differentiated by casadi, against central finite differences
+    import casadi as ca
+
+    from invstat.backends import IpoptBackend
+
+    mdl = model([*MUSCLES, NEG])
+    eq = invstat.equilibrium(mdl)
+    form = invstat.make_criterion("min_stress_cubed").formulate(eq)
+    prob = IpoptBackend().compile(form, clip_inactive_lam=True)
+    p = ca.MX.sym("p", eq.p.numel())
+    lbx, ubx = prob.bounds(eq.p0)
+    sol = prob.nlp(x0=np.ones(form.nx), p=p, lbx=lbx, ubx=ubx, lbg=prob.lbg, ubg=prob.ubg)
+    idx = [eq.index("muscles.a.insertion.y"), eq.index("loads.bite.point.y")]
+    J = np.asarray(ca.Function("J", [p], [ca.jacobian(sol["x"], p)])(eq.p0))[:, idx]
+    h = 1e-5
+    for k, i in enumerate(idx):
+        e = np.zeros(eq.p.numel())
+        e[i] = h
+        fd = (prob.solve(eq.p0 + e).x - prob.solve(eq.p0 - e).x) / (2 * h)
+        np.testing.assert_allclose(J[:, k], fd, atol=1e-6 * max(1.0, np.abs(fd).max()))
+    assert np.abs(J).max() > 0.1
