@@ -393,8 +393,10 @@ class Equilibrium:
         the wrong way; both are errors naming the muscle, never NaN forces. Any other non-finite
         entry of the statics is an error too.
         """
+        if getattr(self, "_nominal_lines", None) is None:
+            s0 = self.numeric(self.p0)
+            self._nominal_lines = (s0.origin - s0.insertion) / s0.line_length[:, None]
         s = self.numeric(p)
-        s0 = self.numeric(self.p0) if not np.array_equal(p, self.p0) else s
         names = list(self.model.muscles)
         what = _describe_change(self, p)
         for i, name in enumerate(names):
@@ -405,7 +407,7 @@ class Equilibrium:
                     f"(line length {ell:.3g} mm); a muscle needs a line of action: use a smaller "
                     "displacement or check the muscle's origin and insertion")
             u = (s.origin[i] - s.insertion[i]) / ell
-            u0 = (s0.origin[i] - s0.insertion[i]) / float(s0.line_length[i])
+            u0 = self._nominal_lines[i]
             cosang = float(np.clip(u @ u0, -1.0, 1.0))
             if cosang < 0.0:
                 raise PlanError(
