@@ -187,6 +187,10 @@ def solve_formulation(crit, eq, p) -> Result:
     F = x[form.force_index].copy()
     small = tol.FACE_RTOL * max(float(np.max(np.abs(F), initial=0.0)), 1.0)
     F[np.abs(F) < small] = 0.0  # inactive at the solver's tolerance: exactly zero tension
+    if "tension" in form.groups:
+        # F >= 0 is a constraint: a negative at the solver's feasibility tolerance is a zero
+        # (result_from_forces still checks the equilibrium of the clipped forces)
+        F = np.maximum(F, 0.0)
     r = x[form.reaction_index] if form.reaction_index is not None else None
     fun = float(fns["f"](x, p))
     info["variables"] = dict(zip(form.variable_names, x.tolist(), strict=True))

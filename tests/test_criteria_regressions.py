@@ -127,3 +127,29 @@ def test_weighted_unique_optimum_keeps_its_accuracy():
     assert res.residual < tol.EQUILIBRIUM_RTOL
     assert not res.nonunique
     assert res.x.min() >= 0
+
+
+def _vertical(y):
+    return {"segment": "body", "insertion": [0.0, y, 0.0], "origin": [0.0, y, 40.0],
+            "pcsa": 1.0, "stiffness": 2.0}
+
+
+#: weighted returned F_m1 = -1.8e-8 N (a push, at the solver's feasibility tolerance) on this
+#: three-muscle hinge under 10 N; fixed in optimise.solve_formulation: tension-only forces are
+#: clipped at zero (and the clipped forces' equilibrium is still checked).
+SMALL_PUSH = {"name": "small push", "frame": {"anterior": [0.0, 1.0, 0.0],
+                                              "superior": [0.0, 0.0, 1.0]},
+              "segments": {"body": {}},
+              "supports": {"joint_a": {"segment": "body", "point": [40.0, 0.0, 0.0]},
+                           "joint_b": {"segment": "body", "point": [-40.0, 0.0, 0.0]}},
+              "muscles": {"m0": _vertical(22.0), "m1": _vertical(5.0), "m2": _vertical(23.0)},
+              "loads": {"bite": {"segment": "body", "point": [0.0, 40.0, 0.0],
+                                 "direction": [0.0, 0.0, -1.0], "magnitude": 10.0}}}
+
+
+@pytest.mark.parametrize("name", [c for c in invstat.available_criteria() if c != "spring"])
+def test_tension_only_forces_are_never_negative(name):
+    res = invstat.solve(invstat.model_from_dict(SMALL_PUSH), name)
+    assert res.status == "optimal", res.message
+    assert res.x.min() >= 0.0
+    assert res.residual < tol.EQUILIBRIUM_RTOL

@@ -97,7 +97,16 @@ def independent_residual(model, res) -> float:
     return float(np.linalg.norm(np.concatenate([f, mom / 100.0]))) / scale_of(res)
 
 
-def assert_close_forces(a, b, res, rtol=1e-6):
+#: Agreement of two solves of one criterion, relative to the largest force (or the load). The
+#: closed form is exact; interior-point solvers resolve a muscle that should be idle (zero
+#: moment arm, or an inactive tension bound) only to ~sqrt(gap tolerance): 1e-4 N of 30 N is
+#: typical, so optimisation criteria are compared to 1e-5.
+RTOL = {"spring": 1e-9}
+RTOL_DEFAULT = 1e-5
+
+
+def assert_close_forces(a, b, res, rtol=None):
+    rtol = RTOL.get(res.criterion, RTOL_DEFAULT) if rtol is None else rtol
     atol = rtol * max(scale_of(res), float(np.max(np.abs(a), initial=0.0)))
     np.testing.assert_allclose(a, b, rtol=rtol, atol=atol)
 
