@@ -153,3 +153,54 @@ def test_tension_only_forces_are_never_negative(name):
     assert res.status == "optimal", res.message
     assert res.x.min() >= 0.0
     assert res.residual < tol.EQUILIBRIUM_RTOL
+
+
+# -- open findings (strict xfail: an XPASS means it was fixed; then drop the marker) ----------
+def _hinge(sup, muscles, point, direction, magnitude):
+    return {"name": "finding", "frame": {"anterior": [0.0, 1.0, 0.0], "superior": [0.0, 0.0, 1.0]},
+            "segments": {"body": {}},
+            "supports": {"joint_a": {"segment": "body", "point": list(sup)},
+                         "joint_b": {"segment": "body", "point": [-sup[0], sup[1], sup[2]]}},
+            "muscles": {f"m{i}": {"segment": "body", "insertion": ins, "origin": org,
+                                  "pcsa": 1.0, "stiffness": 2.0}
+                        for i, (ins, org) in enumerate(muscles)},
+            "loads": {"bite": {"segment": "body", "point": point, "direction": direction,
+                               "magnitude": magnitude}}}
+
+
+#: hypothesis (long profile): m1's line meets the hinge axis (zero moment arm)
+ZERO_ARM_JR = _hinge([43.0, 2.0, 0.0], [([0.0, 25.0, 0.0], [1.0, 25.0, 46.0]),
+                                        ([1.0, 5.0, 0.0], [1.0, 5.0, 40.0]),
+                                        ([0.0, 24.0, 0.0], [0.0, 24.0, 40.0])],
+                     [0.0, 40.0, 0.0], [0.0, 0.0, -1.0], 10.0)
+#: hypothesis (long profile): m4's line meets the hinge axis; the cubic objective is flat at 0
+ZERO_ARM_SC = _hinge([40.0, 4.999999999999999, 2.0], [([0.0, 8.0, -5.0], [2.0, 12.0, 47.859375]),
+                                        ([0.0, 16.25, 0.0], [0.0, 16.25, 40.0]),
+                                        ([0.0, 6.75, 0.0], [0.0, 6.75, 40.0]),
+                                        ([0.0, 6.0, 3.78125], [1.0, 13.78125, 74.96875]),
+                                        ([0.0, 5.0, 0.0], [0.0, 5.0, 40.0])],
+                     [0.0, 50.5, 0.0], [0.18307305417933917, 0.0, -1.0], 14.0)
+
+
+@pytest.mark.xfail(strict=True, reason="open: Clarabel's min_joint_reaction balances the load "
+                   "to 1.02e-8 only (honestly reported optimal_inaccurate)")
+def test_min_joint_reaction_zero_arm_muscle_reaches_tolerance():
+    res = invstat.solve(invstat.model_from_dict(ZERO_ARM_JR), "min_joint_reaction")
+    assert res.status == "optimal", (res.status, res.residual)
+
+
+@pytest.mark.xfail(strict=True, reason="open: Ipopt stops at Solved_To_Acceptable_Level for "
+                   "min_stress_cubed with an idle zero-arm muscle (honestly optimal_inaccurate)")
+def test_min_stress_cubed_zero_arm_muscle_converges():
+    res = invstat.solve(invstat.model_from_dict(ZERO_ARM_SC), "min_stress_cubed")
+    assert res.status == "optimal", (res.status, res.info.get("native_status"))
+
+
+@pytest.mark.parametrize("data,name", [(ZERO_ARM_JR, "min_joint_reaction"),
+                                       (ZERO_ARM_SC, "min_stress_cubed")])
+def test_open_findings_are_never_reported_optimal(data, name):
+    """Until they are fixed, these answers carry an honest status and a balanced load."""
+    res = invstat.solve(invstat.model_from_dict(data), name)
+    assert res.status == "optimal_inaccurate" and not res.success
+    assert res.residual < 1e-7
+    assert res.x.min() >= 0.0

@@ -100,9 +100,9 @@ def independent_residual(model, res) -> float:
 #: Agreement of two solves of one criterion, relative to the largest force (or the load). The
 #: closed form is exact; interior-point solvers resolve a muscle that should be idle (zero
 #: moment arm, or an inactive tension bound) only to ~sqrt(gap tolerance): 1e-4 N of 30 N is
-#: typical, so optimisation criteria are compared to 1e-5.
+#: typical, so optimisation criteria are compared to 3e-5 (3 sqrt(1e-10)).
 RTOL = {"spring": 1e-9}
-RTOL_DEFAULT = 1e-5
+RTOL_DEFAULT = 3e-5
 
 
 def assert_close_forces(a, b, res, rtol=None):
