@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from . import tolerances
 from .api import solve
+from .batch import jacobian_batch, solve_batch
 from .calibrate import calibrate
 from .compare import Comparison, compare
 from .criterion import (
@@ -41,6 +42,7 @@ from .model import Model, load_model, model_from_dict, model_from_toml
 from .plan import PLAN_KEYS, PLAN_UNITS, validate_plan
 from .registry import available_criteria, get_criterion, make_criterion, register_criterion
 from .result import STATUSES, Result, result_from_forces
+from .sensitivity import Sensitivity, sensitivity, superposition_table
 from .statics import Equilibrium, equilibrium
 
 __version__ = "0.1.0"
@@ -66,6 +68,7 @@ __all__ = [
     "OptionError",
     "PlanError",
     "Result",
+    "Sensitivity",
     "SolverError",
     "UnknownCriterionError",
     "available_criteria",
@@ -77,13 +80,17 @@ __all__ = [
     "is_nonneg_number",
     "is_positive_int",
     "is_positive_number",
+    "jacobian_batch",
     "load_model",
     "make_criterion",
     "model_from_dict",
     "model_from_toml",
     "register_criterion",
     "result_from_forces",
+    "sensitivity",
     "solve",
+    "solve_batch",
+    "superposition_table",
     "tolerances",
     "validate_plan",
 ]

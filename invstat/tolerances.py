@@ -32,6 +32,28 @@ FACE_RTOL = 1e-9
 #: A force range over the optimal set wider than this (relative to the largest force) makes
 #: the optimum non-unique.
 NONUNIQUE_RTOL = 1e-6
+#: Sensitivities of optimisation criteria: an inequality row within this (relative to the largest
+#: force, min 1 N) of zero is active.
+SENSITIVITY_ACTIVE_RTOL = 1e-7
+#: Rows within this (same scale) of zero are "near-active": an interior-point solver reaches a
+#: degenerate bound only to ~sqrt of its tolerance; their multiplier decides (zero: degenerate,
+#: positive: active, negative: inactive).
+SENSITIVITY_NEAR_ACTIVE_RTOL = 1e-4
+#: An active inequality whose multiplier is below this (relative to the largest multiplier or
+#: objective gradient entry, min 1) is degenerate: the derivative is one-sided there. Interior-
+#: point solvers leave both slack and multiplier at ~sqrt(tolerance) at such a point.
+SENSITIVITY_DEGENERATE_RTOL = 1e-4
+#: Relative stationarity residual on the identified active set above which a warning is given.
+SENSITIVITY_STATIONARITY_RTOL = 1e-6
+#: Reciprocal condition number below which the active-set KKT matrix counts as singular.
+SENSITIVITY_SINGULAR_RCOND = 1e-12
+#: Newton steps polishing the KKT point of the identified active set before differentiating.
+SENSITIVITY_POLISH_ITERATIONS = 5
+#: At most this many degenerate constraints are resolved into left/right derivatives (2^n systems).
+SENSITIVITY_MAX_DEGENERATE = 8
+#: BSSO study: a force below this fraction of the largest force of its state counts as zero
+#: (an unrecruited muscle), so it has no percentage change or relative error (NaN).
+STUDY_ZERO_FORCE_RTOL = 1e-6
 #: Default largest distance (mm) of a mandibular model point from the mandible surface
 #: (``[mesh] tolerance``); the ArtiSynth condyle centres lie 2.4 mm inside theirs.
 MESH_POINT_DISTANCE_MM = 3.0
