@@ -233,7 +233,9 @@ class ClarabelProblem:
         solver = clarabel.DefaultSolver(P, q, A, b, self.cones(), self.settings(**settings))
         sol = solver.solve()
         sigma = max(1.0, float(np.max(np.abs(b), initial=0.0)))
-        if str(sol.status).split(".")[-1] != "Solved" and sigma > 1.0:
+        stalled = str(sol.status).split(".")[-1] in ("MaxIterations", "InsufficientProgress",
+                                                     "NumericalError")
+        if stalled and sigma > 1.0:
             # Clarabel 0.11 can stall (MaxIterations) on simple QPs whose solution is
             # O(100-1000) N, e.g. min_energy on a three-muscle hinge under 400 N. Retry for
             # y = x / sigma: objective / sigma and A y + s / sigma = b / sigma are an exact

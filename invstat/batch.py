@@ -553,6 +553,8 @@ class _OptimisationBatch:
         F = xs[:, self.force_index].copy()
         small = tol.FACE_RTOL * np.maximum(np.max(np.abs(F), axis=1, initial=0.0), 1.0)
         F[np.abs(F) < small[:, None]] = 0.0  # as solve_formulation: inactive -> exactly zero
+        if "tension" in self.form.groups:
+            F = np.maximum(F, 0.0)  # as solve_formulation: F >= 0 is a constraint
         residual = np.full(c, np.nan)
         if ok.any():
             cols = np.flatnonzero(ok)
