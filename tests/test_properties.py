@@ -203,6 +203,9 @@ def test_spring_stiffness_scale_invariance(data, k):
 def test_linearity_in_load(data, s):
     a = invstat.model_from_dict(data)
     mag = a.loads["bite"].magnitude
+    # below ~10 N an idle muscle's force is at the interior-point solvers' *absolute* accuracy
+    # (~3e-5 N), which no relative tolerance can express
+    assume(s * mag >= 10.0)
     for name in sorted(LINEAR_IN_LOAD & set(CRITERIA)):
         r1 = invstat.solve(a, name)
         rs = invstat.solve(a, name, params={"loads.bite.magnitude": s * mag})
