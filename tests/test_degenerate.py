@@ -245,3 +245,15 @@ def test_mechanism_every_criterion(name):
                vertical_muscle(0.0, x=-20.0, stiffness=5.0)])
     with pytest.raises(MechanismError, match="the model is a mechanism"):
         invstat.solve(m, name)
+
+
+@pytest.mark.xfail(strict=True, reason="open: solve_batch does not run Equilibrium.check_geometry;"
+                   " a plan turning a muscle past its origin gets 'optimal' forces in a batch")
+def test_batch_rejects_plan_past_origin_like_solve():
+    import pandas as pd
+
+    from invstat.batch import solve_batch
+
+    _, diag = solve_batch("default", "spring", pd.DataFrame({"pitch_right": [0.0, 170.0]}),
+                          diagnostics=True)
+    assert diag.table["status"].iloc[1] != "optimal"
