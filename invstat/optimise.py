@@ -59,9 +59,15 @@ def _functions(crit, eq, form: Formulation) -> dict:
     cache = _cache_for(eq)
     key = ("functions", *crit._cache_key())
     if key not in cache:
+        x, p = form.x, form.p
+        e, c = form.equalities, form.inequalities
         cache[key] = {
-            "f": ca.Function("f", [form.x, form.p], [form.objective]),
-            "H": ca.Function("H", [form.x, form.p], [ca.hessian(form.objective, form.x)[0]]),
+            "f": ca.Function("f", [x, p], [form.objective]),
+            "H": ca.Function("H", [x, p], [ca.hessian(form.objective, x)[0]]),
+            "g": ca.Function("g", [x, p], [ca.gradient(form.objective, x)]),
+            # constraint rows (affine in x): Jacobian and value, zero rows and nonneg rows
+            "E": ca.Function("E", [x, p], [ca.jacobian(e, x), e]),
+            "C": ca.Function("C", [x, p], [ca.jacobian(c, x), c]),
         }
     return cache[key]
 
@@ -73,16 +79,123 @@ def _face_parameters(H, p, xs, fun) -> np.ndarray:
     return np.concatenate([p, xs, [eps_f, eps_P]])
 
 
-def _maybe_nonunique(form: Formulation, Hf, p, xs) -> bool:
-    """False when the objective's Hessian pins F (no null direction with a force part)."""
-    H = np.asarray(Hf(xs, p), float)
-    Hs = 0.5 * (H + H.T)
-    w, V = np.linalg.eigh(Hs)
-    scale = max(float(np.max(np.abs(w), initial=0.0)), 1e-300)
-    null = V[:, w <= 1e-9 * scale]
+def _maybe_nonunique(form: Formulation, fns, p, xs) -> bool:
+    """False when every optimum has the same ``F`` (the tie-break stage is then not needed).
+
+    Two optima ``x1, x2`` of a convex quadratic programme share ``P x`` and both meet the
+    equalities, so ``d = x2 - x1`` solves ``J_eq d = 0, P d = 0``. When no such direction has a
+    force part, ``F`` is unique. (The Hessian alone is not enough: ``min_joint_reaction``'s
+    objective has no force term, yet the equilibrium can pin ``F``.)
+    """
+    H = np.asarray(fns["H"](xs, p), float)
+    Je = np.asarray(ca.DM(fns["E"](xs, p)[0]), float)
+    rows = [b / m for b in (0.5 * (H + H.T), Je)
+            if b.size and (m := float(np.max(np.abs(b), initial=0.0))) > 0.0]
+    if not rows:
+        return True
+    M = np.vstack(rows)
+    _, sv, Vt = np.linalg.svd(M, full_matrices=True)
+    rank = int(np.sum(sv > tol.NONUNIQUE_NULL_RTOL * sv[0])) if sv.size else 0
+    null = Vt[rank:].T
     if null.size == 0:
         return False
     return bool(np.max(np.abs(null[form.force_index, :]), initial=0.0) > 1e-6)
+
+
+def _polish(form: Formulation, fns, p, x) -> dict | None:
+    """Refine an optimum on its active set; None unless the result is a verified KKT point.
+
+    Interior-point solvers stop short of exactness where a bound is degenerate (active with
+    a zero multiplier, e.g. an idle muscle of zero moment arm under ``(F/A)^3``, whose curvature
+    vanishes at ``F = 0``): the iterate then creeps to the bound and the solver ends at an
+    "acceptable" point or leaves the equilibrium a little off. Here the rows near zero are taken
+    as active (``tolerances.POLISH_ACTIVE_RTOL``) and Newton's method is run on the KKT
+    conditions of ``minimise f subject to the equalities and the active rows = 0`` (one step for a
+    quadratic objective); the active set is corrected (a violated row added, a row with a
+    negative multiplier dropped) until the point meets every KKT condition of the full problem
+    to ``tolerances.POLISH_KKT_RTOL``: stationarity, equalities, inequalities, multiplier signs
+    (complementarity holds by construction). A singular KKT matrix (a non-unique optimum, a
+    degenerate vertex) or a second-order cone gives None: the solver's point is kept.
+
+    Returns
+    -------
+    dict or None
+        ``x`` (nx,), ``active`` (labels of the active rows), ``kkt_residual``, ``iterations``.
+    """
+    if "soc" in form.cone_kinds:
+        return None
+    x0 = np.asarray(x, float)
+    if not np.all(np.isfinite(x0)):
+        return None
+    Je, e0 = (np.asarray(ca.DM(v), float) for v in fns["E"](x0, p))
+    Jc, c0 = (np.asarray(ca.DM(v), float) for v in fns["C"](x0, p))
+    e0, c0 = e0.ravel(), c0.ravel()
+    Je, Jc = Je.reshape(e0.size, -1), Jc.reshape(c0.size, -1)
+    nx = x0.size
+    xscale = max(1.0, float(np.max(np.abs(x0), initial=0.0)))
+    row_scale = np.maximum(1.0, np.sum(np.abs(Jc), axis=1) * xscale)
+    bscale = 1.0 + float(np.max(np.abs(np.concatenate([Je @ x0 - e0, Jc @ x0 - c0])),
+                                initial=0.0))
+    f0 = float(fns["f"](x0, p))
+    rt = tol.POLISH_KKT_RTOL
+
+    def newton(S):
+        A = np.vstack([Je, Jc[S]])
+        m = A.shape[0]
+        x = x0.copy()
+        y = np.zeros(m)
+        steps = 0
+        while steps < tol.POLISH_ITERATIONS:
+            steps += 1
+            g = np.asarray(fns["g"](x, p), float).ravel()
+            H = np.asarray(fns["H"](x, p), float)
+            r = np.concatenate([e0 + Je @ (x - x0), (c0 + Jc @ (x - x0))[S]])
+            K = np.block([[H, -A.T], [A, np.zeros((m, m))]])
+            if (not np.all(np.isfinite(K))
+                    or np.linalg.cond(K) * tol.SENSITIVITY_SINGULAR_RCOND > 1.0):
+                return None  # singular: a non-unique optimum or dependent active rows
+            sol = np.linalg.solve(K, -np.concatenate([g, r]))
+            dx, y = sol[:nx], sol[nx:]
+            x = x + dx
+            if float(np.max(np.abs(dx), initial=0.0)) <= 1e-15 * xscale:
+                break
+        return x, y, steps
+
+    S = c0 <= tol.POLISH_ACTIVE_RTOL * row_scale
+    for _ in range(c0.size + 2):
+        out = newton(S)
+        if out is None:
+            return None
+        x, y, it = out
+        c = c0 + Jc @ (x - x0)
+        violated = ~S & (c < -rt * row_scale)
+        if violated.any():
+            S = S | violated
+            continue
+        z = y[e0.size:]
+        g = np.asarray(fns["g"](x, p), float).ravel()
+        gscale = 1.0 + float(np.max(np.abs(g), initial=0.0))
+        if z.size and float(z.min()) < -rt * gscale:
+            S[np.flatnonzero(S)[int(np.argmin(z))]] = False
+            continue
+        A = np.vstack([Je, Jc[S]])
+        stat = float(np.max(np.abs(g - A.T @ y), initial=0.0)) / gscale
+        prim = float(np.max(np.abs(e0 + Je @ (x - x0)), initial=0.0)) / bscale
+        f = float(fns["f"](x, p))
+        # convexity: f(x0) >= f(x) + g.(x0 - x) = f(x) + y_e.e(x0) + z.c_S(x0), so a KKT point
+        # of a convex problem is at most this above the (slightly infeasible) solver point
+        allowed = (f0 + abs(float(y[:e0.size] @ e0)) + float(z @ np.maximum(-c0[S], 0.0))
+                   + 1e-9 * (1.0 + abs(f0)))
+        if (stat > rt or prim > rt or not math.isfinite(f) or f > allowed
+                or float(np.max(np.abs(x - x0), initial=0.0))
+                > tol.POLISH_MAX_STEP_RTOL * xscale):
+            return None
+        labels = [f"{b.group}:{lab}" for b in form.blocks if b.kind == "nonneg"
+                  for lab in (b.labels if len(b.labels) == int(b.expr.numel())
+                              else range(int(b.expr.numel())))]
+        return {"x": x, "active": [labels[i] for i in np.flatnonzero(S)],
+                "kkt_residual": max(stat, prim), "iterations": it}
+    return None
 
 
 def _balance(eq, form: Formulation, p, x) -> float:
@@ -93,6 +206,20 @@ def _balance(eq, form: Formulation, p, x) -> float:
     r = (np.asarray(x, float)[form.reaction_index] if form.reaction_index is not None
          else eq.reactions(F, p))
     return eq.residual(F, r, p)
+
+
+def _clipped(form: Formulation, x) -> np.ndarray:
+    """``x`` with the muscle forces as reported: a force below the solver's tolerance is exactly
+    zero and, under tension only, a negative at the feasibility tolerance is a zero."""
+    x = np.array(x, float)
+    F = x[form.force_index]
+    small = tol.FACE_RTOL * max(float(np.max(np.abs(F), initial=0.0)), 1.0)
+    F[np.abs(F) < small] = 0.0  # inactive at the solver's tolerance: exactly zero tension
+    if "tension" in form.groups:
+        # F >= 0 is a constraint (result_from_forces still checks the clipped equilibrium)
+        F = np.maximum(F, 0.0)
+    x[form.force_index] = F
+    return x
 
 
 def _tie_break(crit, eq, form, p, xs, fun):
@@ -157,12 +284,26 @@ def solve_formulation(crit, eq, p) -> Result:
     fns = _functions(crit, eq, form)
     warnings: list[str] = []
     nonunique = False
+    status = sol.status
     message = f"optimal ({form.objective_class} objective, {sol.solver})"
     if sol.status == "optimal_inaccurate":
         message = f"the {sol.solver} backend reports {sol.native_status}"
+    fun1 = sol.fun
+    if status == "optimal_inaccurate" or _balance(eq, form, p, _clipped(form, x)) \
+            > tol.EQUILIBRIUM_RTOL:
+        polished = _polish(form, fns, p, x)
+        if polished is not None:
+            x = polished["x"]
+            fun1 = float(fns["f"](x, p))
+            status = "optimal"
+            common["kkt_residual"] = polished["kkt_residual"]
+            info["polish"] = {k: polished[k] for k in ("active", "kkt_residual", "iterations")}
+            message = (f"optimal ({form.objective_class} objective, {sol.solver} "
+                       f"{sol.native_status}, polished: Newton on the KKT conditions of the "
+                       f"active set, verified to {tol.POLISH_KKT_RTOL:g})")
     if (crit.params.get("tie_break", "min_norm") == "min_norm" and form.conic
-            and _maybe_nonunique(form, fns["H"], p, x)):
-        s2, lo, hi = _tie_break(crit, eq, form, p, x, sol.fun)
+            and _maybe_nonunique(form, fns, p, x)):
+        s2, lo, hi = _tie_break(crit, eq, form, p, x, fun1)
         if s2.status in ("optimal", "optimal_inaccurate"):
             scale = max(float(np.max(np.abs(s2.x[form.force_index]), initial=0.0)), 1.0)
             width = hi - lo
@@ -184,17 +325,11 @@ def solve_formulation(crit, eq, p) -> Result:
         else:
             warnings.append(f"the minimum-norm tie-break stage failed ({s2.native_status}); "
                             "the first-stage solution is reported and may not be unique")
-    F = x[form.force_index].copy()
-    small = tol.FACE_RTOL * max(float(np.max(np.abs(F), initial=0.0)), 1.0)
-    F[np.abs(F) < small] = 0.0  # inactive at the solver's tolerance: exactly zero tension
-    if "tension" in form.groups:
-        # F >= 0 is a constraint: a negative at the solver's feasibility tolerance is a zero
-        # (result_from_forces still checks the equilibrium of the clipped forces)
-        F = np.maximum(F, 0.0)
+    F = _clipped(form, x)[form.force_index]
     r = x[form.reaction_index] if form.reaction_index is not None else None
     fun = float(fns["f"](x, p))
     info["variables"] = dict(zip(form.variable_names, x.tolist(), strict=True))
-    return result_from_forces(eq, p, F, status=sol.status, message=message,
+    return result_from_forces(eq, p, F, status=status, message=message,
                               reaction_scalars=r, fun=fun, nonunique=nonunique,
                               warnings=tuple(warnings), info=info, **common)
 

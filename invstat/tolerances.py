@@ -61,3 +61,18 @@ MESH_POINT_DISTANCE_MM = 3.0
 MESH_CUT_PLANE_MM = 1e-5
 #: Boolean pieces below this fraction of the total volume are slivers and dropped.
 MESH_SLIVER_RTOL = 1e-9
+#: Uniqueness test of a conic optimum: a singular value of the stacked (row-normalised)
+#: equality Jacobian and objective Hessian below this (relative to the largest) spans a direction
+#: along which optima may differ; only then is the minimum-norm tie-break stage run.
+NONUNIQUE_NULL_RTOL = 1e-6
+#: Polishing an inaccurate optimum: an inequality row within this (relative to the row's scale
+#: max(1, |row| . |x|_inf)) of zero is guessed active (interior-point solvers leave a degenerate
+#: bound at ~sqrt or cube root of their tolerance).
+POLISH_ACTIVE_RTOL = 1e-4
+#: The polished point is accepted only if it meets the KKT conditions of the problem to this
+#: (relative stationarity, primal feasibility, multiplier signs, objective not worse).
+POLISH_KKT_RTOL = 1e-11
+#: The polished point may move at most this far from the solver's (relative to max(1, |x|_inf)).
+POLISH_MAX_STEP_RTOL = 1e-3
+#: Newton steps on the KKT conditions of one active set while polishing.
+POLISH_ITERATIONS = 20

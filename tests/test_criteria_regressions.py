@@ -155,7 +155,7 @@ def test_tension_only_forces_are_never_negative(name):
     assert res.residual < tol.EQUILIBRIUM_RTOL
 
 
-# -- open findings (strict xfail: an XPASS means it was fixed; then drop the marker) ----------
+# -- zero moment arms (hypothesis, long profile) ---------------------------------------------
 def _hinge(sup, muscles, point, direction, magnitude):
     return {"name": "finding", "frame": {"anterior": [0.0, 1.0, 0.0], "superior": [0.0, 0.0, 1.0]},
             "segments": {"body": {}},
@@ -182,25 +182,40 @@ ZERO_ARM_SC = _hinge([40.0, 4.999999999999999, 2.0], [([0.0, 8.0, -5.0], [2.0, 1
                      [0.0, 50.5, 0.0], [0.18307305417933917, 0.0, -1.0], 14.0)
 
 
-@pytest.mark.xfail(strict=True, reason="open: Clarabel's min_joint_reaction balances the load "
-                   "to 1.02e-8 only (honestly reported optimal_inaccurate)")
 def test_min_joint_reaction_zero_arm_muscle_reaches_tolerance():
+    """Was optimal_inaccurate (residual 1.02e-8): the Hessian-only uniqueness test sent this
+    unique optimum (the objective has no force term, but the equilibrium pins F) to the
+    minimum-norm second stage, whose thin relaxed face Clarabel solved only to AlmostSolved.
+    Fixed by the reduced uniqueness test (optimise._maybe_nonunique: null([J_eq; P]))."""
     res = invstat.solve(invstat.model_from_dict(ZERO_ARM_JR), "min_joint_reaction")
     assert res.status == "optimal", (res.status, res.residual)
-
-
-@pytest.mark.xfail(strict=True, reason="open: Ipopt stops at Solved_To_Acceptable_Level for "
-                   "min_stress_cubed with an idle zero-arm muscle (honestly optimal_inaccurate)")
-def test_min_stress_cubed_zero_arm_muscle_converges():
-    res = invstat.solve(invstat.model_from_dict(ZERO_ARM_SC), "min_stress_cubed")
-    assert res.status == "optimal", (res.status, res.info.get("native_status"))
-
-
-@pytest.mark.parametrize("data,name", [(ZERO_ARM_JR, "min_joint_reaction"),
-                                       (ZERO_ARM_SC, "min_stress_cubed")])
-def test_open_findings_are_never_reported_optimal(data, name):
-    """Until they are fixed, these answers carry an honest status and a balanced load."""
-    res = invstat.solve(invstat.model_from_dict(data), name)
-    assert res.status == "optimal_inaccurate" and not res.success
-    assert res.residual < 1e-7
+    assert res.residual < tol.EQUILIBRIUM_RTOL
+    assert not res.nonunique and "tie_break" not in res.info
     assert res.x.min() >= 0.0
+    # m0 alone carries the load (m1, m2 idle); the same optimum from Ipopt
+    ip = invstat.solve(invstat.model_from_dict(ZERO_ARM_JR), "min_joint_reaction",
+                       options={"backend": "ipopt"})
+    np.testing.assert_allclose(res.x, ip.x, atol=1e-6)
+    assert res.x == pytest.approx([16.525642, 0.0, 0.0], abs=1e-6)
+    assert res.fun == pytest.approx(ip.fun, rel=1e-9)
+
+
+def test_min_stress_cubed_zero_arm_muscle_converges():
+    """Was optimal_inaccurate: Ipopt stopped at Solved_To_Acceptable_Level with the idle
+    zero-arm muscle at 4.4e-5 N (a degenerate bound: (F/A)^3 has zero slope and curvature at 0).
+    Fixed by the active-set polish (optimise._polish), which verifies the KKT conditions."""
+    model = invstat.model_from_dict(ZERO_ARM_SC)
+    res = invstat.solve(model, "min_stress_cubed")
+    assert res.status == "optimal", (res.status, res.info.get("native_status"))
+    assert res.residual < tol.EQUILIBRIUM_RTOL
+    assert res.x.min() >= 0.0
+    # known answer on a hinge with free reactions (all PCSA 1): F_i = h sqrt(G_i) / sum G_j^1.5
+    eq = invstat.equilibrium(model)
+    num = eq.numeric(eq.p0)
+    G, h = np.asarray(num.G, float).ravel(), float(np.asarray(num.h).ravel()[0])
+    assert abs(G[4]) < 1e-12 and G[:4].min() > 0  # m4: zero moment arm
+    Gp = np.where(np.abs(G) < 1e-12, 0.0, G)  # G[4] is rounding noise (~1e-17)
+    np.testing.assert_allclose(res.x, h * np.sqrt(Gp) / np.sum(Gp ** 1.5), rtol=1e-10,
+                               atol=1e-12)
+    assert res.x[4] == 0.0
+    assert res.kkt_residual < tol.POLISH_KKT_RTOL
