@@ -219,3 +219,64 @@ def test_min_stress_cubed_zero_arm_muscle_converges():
                                atol=1e-12)
     assert res.x[4] == 0.0
     assert res.kkt_residual < tol.POLISH_KKT_RTOL
+
+
+#: hypothesis (long profile): weighted (min_force + min_joint_reaction) on six muscles: the
+#: equilibrium pins F but the Hessian alone did not show it, so the second stage ran and its
+#: equilibrium residual was 1.46e-8 (optimal_inaccurate); fixed by the reduced uniqueness test.
+WEIGHTED_UNIQUE = {'name': 'weighted unique',
+ 'frame': {'anterior': [0.0, 1.0, 0.0], 'superior': [0.0, 0.0, 1.0]},
+ 'segments': {'body': {}},
+ 'supports': {'joint_a': {'segment': 'body', 'point': [51.0, -1.8820678062829383, 0.8]},
+              'joint_b': {'segment': 'body', 'point': [-51.0, -1.8820678062829383, 0.8]}},
+ 'muscles': {'m0': {'segment': 'body',
+                    'insertion': [0.0, 41.0, 7.5],
+                    'origin': [0.0, 26.5, 82.0],
+                    'pcsa': 1.0,
+                    'stiffness': 2.0,
+                    'max_stress': 40.0},
+             'm1': {'segment': 'body',
+                    'insertion': [1.25, 5.0, 0.0],
+                    'origin': [16.25, 5.0, 40.0],
+                    'pcsa': 1.0,
+                    'stiffness': 2.0,
+                    'max_stress': 40.0},
+             'm2': {'segment': 'body',
+                    'insertion': [0.0, 7.0, 0.0],
+                    'origin': [0.0, 7.0, 40.0],
+                    'pcsa': 1.0,
+                    'stiffness': 2.0,
+                    'max_stress': 40.0},
+             'm3': {'segment': 'body',
+                    'insertion': [1.0, 36.0, -10.0],
+                    'origin': [11.0, 21.0, 41.0],
+                    'pcsa': 1.0,
+                    'stiffness': 2.0,
+                    'max_stress': 40.0},
+             'm4': {'segment': 'body',
+                    'insertion': [0.0, 34.0, 0.0],
+                    'origin': [-1.0, 19.625, 71.0],
+                    'pcsa': 1.0,
+                    'stiffness': 2.0,
+                    'max_stress': 40.0},
+             'm5': {'segment': 'body',
+                    'insertion': [0.0, 38.734375, -9.0625],
+                    'origin': [0.0, 25.453125, 57.4375],
+                    'pcsa': 1.0,
+                    'stiffness': 2.0,
+                    'max_stress': 40.0}},
+ 'loads': {'bite': {'segment': 'body',
+                    'point': [1.0, 43.6875, 0.0],
+                    'direction': [0.0, 0.0, -1.0],
+                    'magnitude': 385.5}}}
+
+
+def test_weighted_unique_optimum_skips_the_second_stage():
+    res = invstat.solve(invstat.model_from_dict(WEIGHTED_UNIQUE), "weighted")
+    assert res.status == "optimal", (res.status, res.residual)
+    assert res.residual < tol.EQUILIBRIUM_RTOL
+    assert not res.nonunique and "tie_break" not in res.info
+    assert res.x.min() >= 0.0
+    ip = invstat.solve(invstat.model_from_dict(WEIGHTED_UNIQUE), "weighted",
+                       options={"backend": "ipopt"})
+    assert res.fun == pytest.approx(ip.fun, rel=1e-8)

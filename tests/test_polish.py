@@ -1,0 +1,89 @@
+"""The active-set polish of inaccurate optima (invstat.optimise._polish) and the uniqueness test
+that decides the minimum-norm tie-break (invstat.optimise._maybe_nonunique)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from problems import hinge_dict, several_model, vertical_muscle
+
+import invstat
+from invstat import optimise
+from invstat import tolerances as tol
+
+
+def _exact(model, name, **options):
+    """(eq, formulation, its functions, p, the backend's solution x) of a criterion."""
+    crit = invstat.make_criterion(name, **options)
+    eq = invstat.equilibrium(model)
+    form = crit.formulate(eq)
+    p = eq.p0
+    return eq, form, optimise._functions(crit, eq, form), p, crit.compiled(eq, form).solve(p).x
+
+
+@pytest.mark.parametrize("name", ["min_force_squared", "min_stress_cubed", "min_energy",
+                                  "polynomial"])
+def test_polish_recovers_the_optimum_from_a_perturbed_point(name):
+    model = several_model()
+    eq, form, fns, p, x = _exact(model, name)
+    rng = np.random.default_rng(3)
+    x0 = x + 1e-6 * np.max(np.abs(x)) * rng.standard_normal(x.size)
+    out = optimise._polish(form, fns, p, x0)
+    assert out is not None
+    np.testing.assert_allclose(out["x"], x, rtol=1e-8, atol=1e-8 * np.max(np.abs(x)))
+    assert out["kkt_residual"] < tol.POLISH_KKT_RTOL
+    # equilibrium exact (G F = h with the reactions eliminated)
+    assert optimise._balance(eq, form, p, out["x"]) < 1e-13
+
+
+def test_polish_corrects_a_wrong_active_guess():
+    # m1 has a tiny moment arm: its min_force_squared force is ~1e-5 of the others, below
+    # POLISH_ACTIVE_RTOL, so it is first guessed at its bound; its negative multiplier drops it
+    model = invstat.model_from_dict(hinge_dict([vertical_muscle(30.0), vertical_muscle(3e-4),
+                                                vertical_muscle(20.0)]))
+    _, form, fns, p, x = _exact(model, "min_force_squared")
+    assert 0 < x[1] < tol.POLISH_ACTIVE_RTOL * np.max(x)
+    out = optimise._polish(form, fns, p, x * (1 + 1e-7))
+    assert out is not None and out["active"] == []
+    arms = np.array([30.0, 3e-4, 20.0])  # F_i = h m_i / sum m^2 (hinge, equal Fmax)
+    np.testing.assert_allclose(out["x"], 100.0 * 60.0 * arms / np.sum(arms ** 2), rtol=1e-12)
+
+
+def test_polish_sets_an_active_bound_exactly():
+    # m1 pulls the wrong way (negative arm): at the optimum F_m1 = 0 with a positive multiplier
+    model = invstat.model_from_dict(hinge_dict([vertical_muscle(30.0), vertical_muscle(-10.0)]))
+    _, form, fns, p, x = _exact(model, "min_force_squared")
+    out = optimise._polish(form, fns, p, x + np.array([1e-7, 3e-6]))
+    assert out is not None and out["active"] == ["tension:m1"]
+    assert abs(out["x"][1]) < 1e-13  # the reported force is then clipped to exactly 0
+    assert out["x"][0] == pytest.approx(100.0 * 60.0 / 30.0, rel=1e-14)
+
+
+def test_polish_declines_a_non_unique_optimum():
+    # two identical muscles under min_force: every split of the force is optimal (singular KKT)
+    model = invstat.model_from_dict(hinge_dict([vertical_muscle(30.0), vertical_muscle(30.0)]))
+    _, form, fns, p, x = _exact(model, "min_force")
+    assert optimise._polish(form, fns, p, x) is None
+    assert optimise._maybe_nonunique(form, fns, p, x)
+
+
+def test_polish_declines_cones():
+    model = several_model()
+    _, form, fns, p, x = _exact(model, "min_force_squared", friction=0.5)
+    assert optimise._polish(form, fns, p, x) is None
+
+
+def test_uniqueness_uses_the_equalities():
+    # min_joint_reaction: no force term in the objective, but three independent lines of action
+    # pin F (unique); the default model's 12 muscles leave a null space in F (tie-break run,
+    # though the tension bounds then make the optimum unique: narrow force ranges)
+    model = invstat.model_from_dict(hinge_dict([vertical_muscle(30.0), vertical_muscle(10.0),
+                                                vertical_muscle(20.0, x=5.0)]))
+    _, form, fns, p, x = _exact(model, "min_joint_reaction")
+    H = np.asarray(fns["H"](x, p), float)
+    assert np.linalg.matrix_rank(H) < form.nx  # the Hessian alone would suggest a tie
+    assert not optimise._maybe_nonunique(form, fns, p, x)
+    res = invstat.solve(model, "min_joint_reaction")
+    assert res.status == "optimal" and "tie_break" not in res.info
+    default = invstat.solve("default", "min_joint_reaction")
+    assert "force_ranges" in default.info and not default.nonunique
