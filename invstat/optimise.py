@@ -6,13 +6,23 @@ Non-uniqueness
     For a linear or quadratic objective every optimum has the same ``P x`` and the same
     objective gradient along feasible differences, so the optimal set is the polyhedron (or
     conic set) ``{feasible x : P (x - x*) = 0, grad f(x*)^T (x - x*) <= 0}``, relaxed by
-    ``tolerances.FACE_RTOL``. When the null space of ``P`` has a component along the muscle
-    forces (linear objectives, objectives in the reactions only) the optimum may not be unique
-    in ``F``; then (``tie_break="min_norm"``) a second stage minimises ``|F|^2`` over that set,
+    ``tolerances.FACE_RTOL``. When the null space of ``P`` and of the equality rows together
+    has a component along the muscle forces (linear objectives, objectives in the reactions
+    only with more muscles than the equilibrium pins) the optimum may not be unique in ``F``;
+    then (``tie_break="min_norm"``) a second stage minimises ``|F|^2`` over that set,
     which has exactly one solution, and the range of every ``F_i`` over the set is computed
     (``2 n`` small LPs). The result is flagged ``nonunique`` when a range exceeds
     ``tolerances.NONUNIQUE_RTOL`` times the largest force, and ``info["force_ranges"]`` holds
     the ranges.
+Polishing
+    An optimum the backend reports inaccurate (Ipopt's Solved_To_Acceptable_Level, Clarabel's
+    AlmostSolved) or whose reported forces leave the equilibrium above
+    ``tolerances.EQUILIBRIUM_RTOL`` is refined by Newton's method on the KKT conditions of its
+    active set (see :func:`_polish`; problems without second-order cones). The refined point
+    replaces the solver's and the status becomes ``"optimal"`` only when it meets every KKT
+    condition to ``tolerances.POLISH_KKT_RTOL`` (``info["polish"]`` lists the active rows);
+    otherwise the solver's point and status stay. This is the usual cause: a degenerate bound
+    (an idle muscle of zero moment arm) that an interior-point method only creeps towards.
 Infeasibility
     When the backend reports the problem infeasible, the relaxable constraint groups
     (:data:`invstat.formulation.RELAXABLE`) are dropped one at a time; the message names each
