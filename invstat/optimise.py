@@ -15,13 +15,13 @@ Non-uniqueness
     ``tolerances.NONUNIQUE_RTOL`` times the largest force, and ``info["force_ranges"]`` holds
     the ranges.
 Polishing
-    An optimum the backend reports inaccurate (Ipopt's Solved_To_Acceptable_Level, Clarabel's
-    AlmostSolved) or whose reported forces leave the equilibrium above
-    ``tolerances.EQUILIBRIUM_RTOL`` is refined by Newton's method on the KKT conditions of its
-    active set (see :func:`_polish`; problems without second-order cones). The refined point
-    replaces the solver's and the status becomes ``"optimal"`` only when it meets every KKT
-    condition to ``tolerances.POLISH_KKT_RTOL`` (``info["polish"]`` lists the active rows);
-    otherwise the solver's point and status stay. This is the usual cause: a degenerate bound
+    Every Ipopt optimum, and any optimum the backend reports inaccurate (Ipopt's
+    Solved_To_Acceptable_Level, Clarabel's AlmostSolved) or whose reported forces leave the
+    equilibrium above ``tolerances.EQUILIBRIUM_RTOL``, is refined by Newton's method on the KKT
+    conditions of its active set (see :func:`_polish`; problems without second-order cones).
+    The refined point replaces the solver's, with status ``"optimal"``, only when it meets
+    every KKT condition to ``tolerances.POLISH_KKT_RTOL`` (``info["polish"]`` lists the active
+    rows); otherwise the solver's point and status stay. The usual cause is a degenerate bound
     (an idle muscle of zero moment arm) that an interior-point method only creeps towards.
 Infeasibility
     When the backend reports the problem infeasible, the relaxable constraint groups
@@ -299,18 +299,22 @@ def solve_formulation(crit, eq, p) -> Result:
     if sol.status == "optimal_inaccurate":
         message = f"the {sol.solver} backend reports {sol.native_status}"
     fun1 = sol.fun
-    if status == "optimal_inaccurate" or _balance(eq, form, p, _clipped(form, x)) \
-            > tol.EQUILIBRIUM_RTOL:
+    # polish what the solver left inaccurate, and every Ipopt point (its answer near a
+    # degenerate bound depends on the start; the polished one does not). Not the other
+    # accurate Clarabel points: the batch path (invstat.batch) reports those unpolished.
+    if (status == "optimal_inaccurate" or sol.solver == "ipopt"
+            or _balance(eq, form, p, _clipped(form, x)) > tol.EQUILIBRIUM_RTOL):
         polished = _polish(form, fns, p, x)
         if polished is not None:
             x = polished["x"]
             fun1 = float(fns["f"](x, p))
-            status = "optimal"
             common["kkt_residual"] = polished["kkt_residual"]
             info["polish"] = {k: polished[k] for k in ("active", "kkt_residual", "iterations")}
-            message = (f"optimal ({form.objective_class} objective, {sol.solver} "
-                       f"{sol.native_status}, polished: Newton on the KKT conditions of the "
-                       f"active set, verified to {tol.POLISH_KKT_RTOL:g})")
+            if status != "optimal":
+                message = (f"optimal ({form.objective_class} objective, {sol.solver} "
+                           f"{sol.native_status}, polished: Newton on the KKT conditions of "
+                           f"the active set, verified to {tol.POLISH_KKT_RTOL:g})")
+            status = "optimal"
     if (crit.params.get("tie_break", "min_norm") == "min_norm" and form.conic
             and _maybe_nonunique(form, fns, p, x)):
         s2, lo, hi = _tie_break(crit, eq, form, p, x, fun1)

@@ -87,3 +87,35 @@ def test_uniqueness_uses_the_equalities():
     assert res.status == "optimal" and "tie_break" not in res.info
     default = invstat.solve("default", "min_joint_reaction")
     assert "force_ranges" in default.info and not default.nonunique
+
+
+# -- batch path (invstat/batch.py, owned elsewhere): matching changes still to make ------------
+def _batch_vs_one(data, name):
+    from invstat.batch import solve_batch
+
+    model = invstat.model_from_dict(data)
+    key = "loads.bite.magnitude"
+    X = np.array([[10.0], [50.0], [300.0]])
+    forces = solve_batch(model, name, X, keys=[key])
+    for i, v in enumerate(X[:, 0]):
+        r = invstat.solve(model, name, params={key: v})
+        np.testing.assert_allclose(forces.iloc[i].to_numpy(), r.x, rtol=1e-10,
+                                   atol=1e-10 * np.max(np.abs(r.x)))
+
+
+@pytest.mark.xfail(strict=True, reason="open: batch._OptimisationBatch._maybe_nonunique still "
+                   "tests the Hessian alone, so the batch runs the minimum-norm second stage "
+                   "where solve() (null([J_eq; P]) test) sees a unique optimum: 3e-9 apart")
+def test_batch_uniqueness_test_matches_solve():
+    model = hinge_dict([vertical_muscle(30.0), vertical_muscle(10.0),
+                        vertical_muscle(20.0, x=5.0)])
+    _batch_vs_one(model, "min_joint_reaction")
+
+
+@pytest.mark.xfail(strict=True, reason="open (before the polish too): the batch's warm-started "
+                   "Ipopt reports Solve_Succeeded with the idle zero-arm muscle at ~1e-5 N, "
+                   "solve() polishes it to 0: 3.6e-7 apart")
+def test_batch_min_stress_cubed_zero_arm_matches_solve():
+    from test_criteria_regressions import ZERO_ARM_SC
+
+    _batch_vs_one(ZERO_ARM_SC, "min_stress_cubed")
