@@ -62,7 +62,6 @@ METHODS = {
                          "KKT derivative)",
 }
 
-_AXES = ("x", "y", "z")
 
 
 def _frozen(a) -> np.ndarray | None:
@@ -340,18 +339,7 @@ _FUNCS_SIZE = 64
 
 def _reaction_expression(eq: Equilibrium, F):
     """Support reaction force components (SX of eq.p), ``SUPPORT.x|y|z`` order."""
-    r = eq.reactions(F)
-    names, comps = [], []
-    col = {c: i for i, c in enumerate(eq.support_columns)}
-    for name, s in eq.model.supports.items():
-        R = eq.motions[s.segment][0]
-        vec = ca.SX.zeros(3)
-        for j, d in enumerate(s.directions):
-            vec += r[col[(name, j)]] * (R @ ca.DM(d))
-        for a in range(3):
-            names.append(f"{name}.{_AXES[a]}")
-            comps.append(vec[a])
-    return names, ca.vertcat(*comps) if comps else ca.SX.zeros(0)
+    return eq.support_vector_expression(eq.reactions(F))
 
 
 def _closed_form_function(eq: Equilibrium, crit: Criterion, idx: tuple[int, ...],

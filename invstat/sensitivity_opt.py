@@ -43,7 +43,6 @@ from .errors import SolverError
 
 __all__ = ["optimisation_derivatives"]
 
-_AXES = ("x", "y", "z")
 
 
 def _output_expression(eq, form):
@@ -52,17 +51,8 @@ def _output_expression(eq, form):
     F = x[list(form.force_index)]
     r = (x[list(form.reaction_index)] if form.reaction_index is not None
          else eq.reactions(F))
-    col = {c: i for i, c in enumerate(eq.support_columns)}
-    comps, names = [], []
-    for name, s in eq.model.supports.items():
-        R = eq.motions[s.segment][0]
-        vec = ca.SX.zeros(3)
-        for j, d in enumerate(s.directions):
-            vec += r[col[(name, j)]] * (R @ ca.DM(d))
-        for a in range(3):
-            comps.append(vec[a])
-            names.append(f"{name}.{_AXES[a]}")
-    return ca.vertcat(F, *comps), names
+    names, comps = eq.support_vector_expression(r)
+    return ca.vertcat(F, comps), names
 
 
 _CACHE: OrderedDict = OrderedDict()

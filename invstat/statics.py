@@ -345,6 +345,33 @@ class Equilibrium:
             out[name] = out[name] + rj * d
         return out
 
+    def support_vector_expression(self, r) -> tuple[list[str], ca.SX]:
+        """Reaction force components of every support from reaction scalars, symbolically.
+
+        Parameters
+        ----------
+        r : (m,) SX
+            One scalar per column of ``A_R`` (see :attr:`support_columns`).
+
+        Returns
+        -------
+        names : list of str
+            ``"SUPPORT.x"``, ``"SUPPORT.y"``, ``"SUPPORT.z"`` for each support in model order.
+        components : (3 n_supports,) SX
+            The matching components (N, model frame), support directions turned by the plan.
+        """
+        col = {c: i for i, c in enumerate(self.support_columns)}
+        names, comps = [], []
+        for name, s in self.model.supports.items():
+            R = self.motions[s.segment][0]
+            vec = ca.SX.zeros(3)
+            for j, d in enumerate(s.directions):
+                vec += r[col[(name, j)]] * (R @ ca.DM(d))
+            for a, axis in enumerate("xyz"):
+                names.append(f"{name}.{axis}")
+                comps.append(vec[a])
+        return names, ca.vertcat(*comps) if comps else ca.SX.zeros(0)
+
     def residual(self, F, r, p) -> float:
         """Equilibrium residual ``|A_F F + A_R r + w|`` relative to the load (max(total, 1 N))."""
         s = self.numeric(p)

@@ -8,6 +8,7 @@ axis direction invstat chooses: toward the patient's right), positive for a clos
 
 from __future__ import annotations
 
+import copy
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -76,8 +77,9 @@ def hinge_dict(muscles: Sequence[dict], *, bite_y: float = 60.0, bite: float = 1
             if key in m:
                 d[key] = m[key]
         ms[m.get("name", f"m{i}")] = d
-    return {"name": "hinge", "source": "tests/problems.py", "frame": FRAME,
-            "segments": {"body": {}}, "supports": HINGE_SUPPORTS, "muscles": ms,
+    # fresh copies: tests may edit the returned data without changing later calls
+    return {"name": "hinge", "source": "tests/problems.py", "frame": copy.deepcopy(FRAME),
+            "segments": {"body": {}}, "supports": copy.deepcopy(HINGE_SUPPORTS), "muscles": ms,
             "loads": {"bite": {"segment": "body", "point": [bite_x, bite_y, 0.0],
                                "direction": [0.0, 0.0, -1.0], "magnitude": bite}}}
 
