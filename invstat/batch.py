@@ -67,8 +67,15 @@ IPOPT_WARM_START = {"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6,
                     "ipopt.warm_start_mult_bound_push": 1e-8,
                     "ipopt.warm_start_slack_bound_push": 1e-8}
 
+#: Batch status words: :data:`invstat.STATUSES` plus ``"plan_error"`` for a case whose plan
+#: :meth:`~invstat.statics.Equilibrium.check_geometry` rejects (``invstat.solve`` raises
+#: :class:`~invstat.errors.PlanError` for it; the batch gives a NaN row, see :func:`solve_batch`).
 _STATUS_CODES = {"optimal": 0, "optimal_inaccurate": 1, "infeasible": 2, "iteration_limit": 3,
-                 "solver_error": 4}
+                 "solver_error": 4, "plan_error": 5}
+#: Margins of the compiled geometry screen: a case within them of the limits of
+#: ``Equilibrium.check_geometry`` (line length ``tolerances.COINCIDENT_MM``, cosine 0) is
+#: re-checked with ``check_geometry`` itself, so batch and one-at-a-time reject the same cases.
+GEOMETRY_MARGIN = 1e-9
 _STATUS_ARRAY = np.array(list(_STATUS_CODES), dtype=object)
 
 
@@ -202,6 +209,46 @@ def _remove_jit_directory(path: str) -> None:
     shutil.rmtree(path, ignore_errors=True)
 
 
+def _geometry_expression(eq: Equilibrium):
+    """SX (3,) of ``eq.p``: [min line length (mm), min cosine between each muscle's line of
+    action and its nominal one, sum of both vectors (non-finite if any entry is)].
+
+    The compiled screen of :meth:`~invstat.statics.Equilibrium.check_geometry`."""
+    import casadi as ca
+
+    s0 = eq.numeric(eq.p0)
+    u0 = (s0.origin - s0.insertion) / s0.line_length[:, None]
+    d = eq.origin - eq.insertion  # (n, 3)
+    ell = eq.line_length
+    cos = ca.vertcat(*[ca.dot(d[i, :].T, ca.DM(u0[i])) / ell[i] for i in range(eq.n_muscles)])
+    return ca.vertcat(ca.mmin(ell), ca.mmin(cos), ca.sum1(ell) + ca.sum1(cos))
+
+
+def _suspect_geometry(g: np.ndarray) -> np.ndarray:
+    """(c,) bool: cases whose screen ``g`` ((c, 3), :func:`_geometry_expression`) is near or
+    past a limit of ``check_geometry`` (or non-finite)."""
+    return ~((g[:, 0] >= tol.COINCIDENT_MM * (1.0 + GEOMETRY_MARGIN) + GEOMETRY_MARGIN)
+             & (g[:, 1] >= GEOMETRY_MARGIN) & np.isfinite(g[:, 2]))
+
+
+def _reject_geometry(eq: Equilibrium, names, base, X, suspect) -> dict[int, str]:
+    """{row: message} of the ``suspect`` rows of ``X`` that ``eq.check_geometry`` rejects
+    (the message of the PlanError ``invstat.solve`` raises for that plan)."""
+    out: dict[int, str] = {}
+    rows = np.flatnonzero(suspect)
+    if not rows.size:
+        return out
+    idx = [eq.index(nm) for nm in names]
+    for i in rows:
+        p = np.array(base, float)
+        p[idx] = X[i, :len(names)]
+        try:
+            eq.check_geometry(p)
+        except PlanError as exc:
+            out[int(i)] = f"PlanError: {' '.join(str(exc).split())}"
+    return out
+
+
 class _Compiled:
     """One CasADi function of the varied parameters ``x`` -> forces (+ Jacobian, residual)."""
 
@@ -219,7 +266,8 @@ class _Compiled:
         pe = ca.vertcat(*[x[pos[i]] if i in pos else ca.SX(float(base[i]))
                           for i in range(base.size)])
         F = ca.substitute(forces, eq.p, pe)
-        outs = [F]
+        # the screen of Equilibrium.check_geometry, in the same call (always on)
+        outs = [F, ca.substitute(_geometry_expression(eq), eq.p, pe)]
         if wrt:
             xw = ca.vertcat(*[x[inputs.index(w)] for w in wrt])
             outs.append(ca.reshape(ca.jacobian(F, xw), self.n * self.k, 1))  # column-major
@@ -289,7 +337,8 @@ class _Compiled:
         # numpy is column-major (m, c), the layout of the mapped function.
         Xc = np.ascontiguousarray(X, dtype=float)
         F = np.empty((c, self.n))
-        outs = [F]
+        geometry = np.empty((c, 3))
+        outs = [F, geometry]
         J = None
         if self.k:
             J = np.empty((c, self.k, self.n))  # column-major (n, k) per case
@@ -318,7 +367,7 @@ class _Compiled:
             if stop - start != size:
                 for a, t in zip(outs, targets, strict=True):
                     a[start:stop] = t[:stop - start]
-        res = {"forces": F}
+        res = {"forces": F, "geometry": geometry}
         if residual is not None:
             res["residual"] = residual
         if J is not None:
@@ -391,13 +440,24 @@ def _solve_chunk(eq: Equilibrium, crit: Criterion, names, base, X, wrt, jit, thr
             X = full
         out = comp(X, threads)
         out["message"] = None
+        geometry = out.pop("geometry")
+        # cases check_geometry rejects (invstat.solve raises PlanError): no numbers
+        rejected = _reject_geometry(eq, names, base, X, _suspect_geometry(geometry)
+                                    | ~np.isfinite(out["forces"]).all(axis=1))
+        rows = np.fromiter(rejected, np.intp, len(rejected))
+        out["forces"][rows] = np.nan
+        if "jacobian" in out:
+            out["jacobian"][rows] = np.nan
         if diagnostics:
+            out["residual"][rows] = np.nan
             out["status"] = st = _status_of_residual(out["forces"], out["residual"])
+            st[rows] = _STATUS_CODES["plan_error"]
             bad = np.flatnonzero(st != _STATUS_CODES["optimal"])
             if bad.size:
                 msgs = np.full(X.shape[0], "", dtype=object)
                 for i in bad:
-                    msgs[i] = (f"the equilibrium residual {out['residual'][i]:.2e} (relative to "
+                    msgs[i] = (rejected[i] if i in rejected else
+                               f"the equilibrium residual {out['residual'][i]:.2e} (relative to "
                                f"the load) exceeds the tolerance {tol.EQUILIBRIUM_RTOL:.0e}"
                                if st[i] == _STATUS_CODES["optimal_inaccurate"] else
                                "non-finite forces: the closed form is singular here (the plan "
@@ -405,7 +465,9 @@ def _solve_chunk(eq: Equilibrium, crit: Criterion, names, base, X, wrt, jit, thr
                 out["message"] = list(msgs)
         else:
             out["status"] = out["residual"] = None
+        out["rejected"] = rejected
         out["nit"] = np.zeros(X.shape[0], np.int32)
+        out["nonunique"] = np.zeros(X.shape[0], bool)  # a closed form has one solution
         out["compiled"] = "jit" if comp.jit else "casadi_vm"
         return out
     fast = _optimisation_batch(eq, crit)
@@ -488,6 +550,7 @@ class _OptimisationBatch:
         scale = ca.fmax(sum(ca.norm_2(eq.load_forces[i, :].T) for i in range(nl))
                         if nl else ca.SX(0.0), 1.0)
         self._residual = ca.Function("residual", ins, [ca.norm_2(res) / scale])
+        self._geometry = ca.Function("geometry", [p], [_geometry_expression(eq)])
         self.tie_break = (crit.params.get("tie_break", "min_norm") == "min_norm"
                           and form.conic)
         if self.tie_break:
@@ -511,6 +574,13 @@ class _OptimisationBatch:
             stage2 = form.with_blocks(*blocks, objective=ca.sumsqr(Fx),
                                       p=ca.vertcat(form.p, extra))
             self._stage2 = _ClarabelRunner(get_backend("clarabel").compile(stage2), fresh=True)
+            # the nonunique flag: the width of the optimal set along ONE fixed direction c of
+            # the forces (2 LPs, instead of invstat.solve's 2 n force-range LPs)
+            cdir = ca.SX.sym("c", Fx.shape[0])
+            width = form.with_blocks(*blocks, objective=ca.dot(cdir, Fx),
+                                     p=ca.vertcat(form.p, extra, cdir))
+            self._width = _ClarabelRunner(get_backend("clarabel").compile(width))
+            self._direction = _width_direction(Fx.shape[0])
         if self.kind == "clarabel":
             # a possibly non-unique optimum: the point found matters, fresh solvers (runner)
             self._first = _ClarabelRunner(prob, fresh=self._may_tie())
@@ -524,8 +594,35 @@ class _OptimisationBatch:
         return f.map(c) if c > 1 else f
 
     def solve_chunk(self, names, base, X) -> dict[str, Any]:
-        with self._lock:  # one solver state per batch object (Dask workers may use threads)
-            return self._solve_chunk(names, base, X)
+        """Solve the cases ``X``; those ``check_geometry`` rejects get NaN and "plan_error"."""
+        P = _full_parameters(self.eq, names, base, X)
+        g = np.asarray(self._geometry.map(X.shape[0])(P) if X.shape[0] > 1
+                       else self._geometry(P[:, 0]), float).reshape(3, -1).T
+        rejected = _reject_geometry(self.eq, names, base, X, _suspect_geometry(g))
+        if not rejected:
+            with self._lock:  # one solver state per batch object (Dask workers: threads)
+                out = self._solve_chunk(names, base, X)
+            out["rejected"] = rejected
+            return out
+        c, n = X.shape[0], self.eq.n_muscles
+        keep = np.setdiff1d(np.arange(c), np.fromiter(rejected, np.intp, len(rejected)))
+        out = {"forces": np.full((c, n), np.nan),
+               "status": np.full(c, _STATUS_CODES["plan_error"], np.int8),
+               "residual": np.full(c, np.nan), "nit": np.zeros(c, np.int32),
+               "nonunique": np.zeros(c, bool), "message": [""] * c,
+               "compiled": f"batch_{self.kind}", "fallback": 0}
+        for i, msg in rejected.items():
+            out["message"][i] = msg
+        if keep.size:
+            with self._lock:
+                part = self._solve_chunk(names, base, X[keep])
+            for key in ("forces", "status", "residual", "nit", "nonunique"):
+                out[key][keep] = part[key]
+            for j, i in enumerate(keep):
+                out["message"][i] = part["message"][j]
+            out["fallback"] = part["fallback"]
+        out["rejected"] = rejected
+        return out
 
     def _solve_chunk(self, names, base, X) -> dict[str, Any]:
         eq, c = self.eq, X.shape[0]
@@ -546,10 +643,12 @@ class _OptimisationBatch:
         ok = status == "optimal"
         tied = np.zeros(c, bool)
         failed2 = np.zeros(c, bool)
+        nonunique = np.zeros(c, bool)
         if self.tie_break and ok.any():
             tied = ok & self._maybe_nonunique(P, xs, ok)
             if tied.any():
                 failed2 = self._second_stage(P, xs, fun, tied)
+                nonunique = self._nonunique
         F = xs[:, self.force_index].copy()
         small = tol.FACE_RTOL * np.maximum(np.max(np.abs(F), axis=1, initial=0.0), 1.0)
         F[np.abs(F) < small[:, None]] = 0.0  # as solve_formulation: inactive -> exactly zero
@@ -565,8 +664,8 @@ class _OptimisationBatch:
         fallback = ~ok | ~(residual <= tol.EQUILIBRIUM_RTOL) | failed2
         cls = self.form.objective_class
         messages = [f"optimal ({cls} objective, {self.kind})"] * c
-        for i in np.flatnonzero(tied):
-            messages[i] += ("; the optimum may not be unique in the muscle forces: the "
+        for i in np.flatnonzero(nonunique):
+            messages[i] += ("; the optimum is not unique in the muscle forces: the "
                             "minimum-norm forces among the optimal ones are reported "
                             "(tie_break=\"min_norm\"; invstat.solve gives the force ranges)")
         out_status = np.full(c, _STATUS_CODES["optimal"], np.int8)
@@ -578,6 +677,7 @@ class _OptimisationBatch:
                 except InvstatError as exc:
                     F[i] = np.nan
                     residual[i] = np.nan
+                    nonunique[i] = False
                     out_status[i] = _STATUS_CODES["infeasible" if exc.exit_code == 4
                                                   else "solver_error"]
                     messages[i] = f"{type(exc).__name__}: {' '.join(str(exc).split())}"
@@ -587,8 +687,9 @@ class _OptimisationBatch:
             out_status[i] = _STATUS_CODES[res.status]
             nit[i] = res.nit
             messages[i] = res.message
+            nonunique[i] = res.nonunique
         return {"forces": F, "status": out_status, "residual": residual, "nit": nit,
-                "message": messages, "compiled": f"batch_{self.kind}",
+                "nonunique": nonunique, "message": messages, "compiled": f"batch_{self.kind}",
                 "fallback": int(fallback.sum())}
 
     def _second_stage(self, P, xs, fun, tied) -> np.ndarray:
@@ -609,6 +710,25 @@ class _OptimisationBatch:
         good = np.isin(st2, ("optimal", "optimal_inaccurate"))
         xs[cols[good]] = x2[good]
         failed[cols[~good]] = True
+        # width of the optimal set along the direction: min and max of c . F over it
+        nonunique = np.zeros(P.shape[1], bool)
+        g = cols[good]
+        if g.size:
+            Qg = Q[:, good]
+            c = np.repeat(self._direction[:, None], g.size, axis=1)
+            lo = self._width.run(np.asfortranarray(np.vstack([Qg, c])))
+            hi = self._width.run(np.asfortranarray(np.vstack([Qg, -c])))
+            okw = (np.isin(lo[1], ("optimal", "optimal_inaccurate"))
+                   & np.isin(hi[1], ("optimal", "optimal_inaccurate")))
+            # the two ends span the set along c: for a one-dimensional set (a segment, the
+            # usual tie) their per-muscle differences are exactly invstat.solve's force
+            # ranges; for a wider set a lower bound of the largest range
+            fi = self.force_index
+            width = np.max(np.abs(hi[0][:, fi] - lo[0][:, fi]), axis=1, initial=0.0)
+            scale = np.maximum(np.max(np.abs(x2[good][:, fi]), axis=1, initial=0.0), 1.0)
+            nonunique[g] = okw & (width > tol.NONUNIQUE_RTOL * scale)
+            failed[g[~okw]] = True  # no width: the one-at-a-time solve decides
+        self._nonunique = nonunique
         return failed
 
     def _maybe_nonunique(self, P, xs, ok) -> np.ndarray:
@@ -627,6 +747,13 @@ class _OptimisationBatch:
             out[i] = bool(null.size and np.max(np.abs(null[self.force_index, :]),
                                                initial=0.0) > 1e-6)
         return out
+
+
+def _width_direction(n: int) -> np.ndarray:
+    """(n,) unit direction of the forces along which the batch measures the optimal set's
+    width (fixed, generic: no muscle or symmetric pair is orthogonal to it by construction)."""
+    c = np.random.default_rng(20210607).normal(size=n)
+    return c / np.linalg.norm(c)
 
 
 class _ClarabelRunner:
@@ -720,9 +847,11 @@ def _loop_chunk(eq, crit, names, base, X, wrt) -> dict[str, Any]:
     status = np.empty(c, np.int8)
     residual = np.full(c, np.nan)
     nit = np.zeros(c, np.int32)
+    nonunique = np.zeros(c, bool)
     messages: list[str] = []
     J = np.full((c, n, len(wrt)), np.nan) if wrt else None
     sens = _sensitivity_function(eq, crit) if wrt else None
+    rejected: dict[int, str] = {}
     for i in range(c):
         p = base.copy()
         p[idx] = X[i]
@@ -731,6 +860,11 @@ def _loop_chunk(eq, crit, names, base, X, wrt) -> dict[str, Any]:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", InvstatWarning)
                 res = crit.solve(eq, p)
+        except PlanError as exc:  # check_geometry: as invstat.solve, which raises
+            status[i] = _STATUS_CODES["plan_error"]
+            messages.append(f"{type(exc).__name__}: {' '.join(str(exc).split())}")
+            rejected[i] = messages[-1]
+            continue
         except MechanismError as exc:
             status[i] = _STATUS_CODES["infeasible"]
             messages.append(f"{type(exc).__name__}: {' '.join(str(exc).split())}")
@@ -743,11 +877,13 @@ def _loop_chunk(eq, crit, names, base, X, wrt) -> dict[str, Any]:
         status[i] = _STATUS_CODES[res.status]
         residual[i] = res.residual
         nit[i] = res.nit
+        nonunique[i] = res.nonunique
         messages.append(res.message)
         if sens is not None:
             J[i] = sens(eq, p, res, wrt)
     out = {"forces": F, "status": status, "residual": residual, "nit": nit,
-           "message": messages, "compiled": "loop"}
+           "nonunique": nonunique, "message": messages, "compiled": "loop",
+           "rejected": rejected}
     if J is not None:
         out["jacobian"] = J
     return out
@@ -848,10 +984,12 @@ def iter_batches(model: str | Path | Model, criterion: str | Criterion = "spring
     """Solve cases chunk by chunk, yielding ``(index, arrays)`` in case order.
 
     ``arrays`` holds ``"forces"`` ((c, n) N), ``"status"`` ((c,) str), ``"residual"`` ((c,)),
-    ``"nit"``, ``"message"`` (list of str or None), ``"cases"`` ((c, k) the case values) and,
-    with ``wrt``, ``"jacobian"`` ((c, n, len(wrt)), N per mm / N per deg / N per unit of a model
-    parameter). ``diagnostics=False`` lets a compiled closed form skip the residual
-    (``"status"`` and ``"residual"`` are then None). Memory stays bounded by a few chunks, so
+    ``"nit"``, ``"nonunique"`` ((c,) bool), ``"message"`` (list of str or None), ``"rejected"``
+    ({row in the chunk: PlanError message} of the cases ``check_geometry`` rejects; their
+    forces are NaN), ``"cases"`` ((c, k) the case values) and, with ``wrt``, ``"jacobian"``
+    ((c, n, len(wrt)), N per mm / N per deg / N per unit of a model parameter).
+    ``diagnostics=False`` lets a compiled closed form skip the residual (``"status"`` and
+    ``"residual"`` are then None). Memory stays bounded by a few chunks, so
     this is the streaming form of :func:`solve_batch` (``invstat sweep`` writes its output with it).
 
     Parameters
@@ -1007,8 +1145,12 @@ class BatchDiagnostics:
     Attributes
     ----------
     table : pandas.DataFrame
-        One row per case: ``status`` (a :data:`invstat.STATUSES` word), ``residual`` (relative
-        equilibrium residual, as :attr:`invstat.Result.residual`), ``nit`` and ``message``.
+        One row per case: ``status`` (a :data:`invstat.STATUSES` word, or ``"plan_error"`` for
+        a case whose plan :meth:`~invstat.statics.Equilibrium.check_geometry` rejects: NaN
+        forces, the PlanError message of ``invstat.solve``), ``residual`` (relative
+        equilibrium residual, as :attr:`invstat.Result.residual`), ``nit``, ``nonunique``
+        (bool, as :attr:`invstat.Result.nonunique`: the optimum is not unique in the muscle
+        forces and the minimum-norm forces are reported) and ``message``.
     method : str
         ``"jit"`` (compiled closed form), ``"casadi_vm"`` (closed form, CasADi virtual machine)
         or ``"loop"`` (the criterion's own solve, case by case).
@@ -1035,7 +1177,13 @@ def _collect(gen, muscles, wrt, want_diag):
 
     F_parts, J_parts, idx_parts, diag_parts = [], [], [], []
     method = ""
+    n_rejected, first = 0, None
     for idx, out in gen:
+        rejected = out.get("rejected") or {}
+        if rejected and first is None:
+            i = min(rejected)
+            first = (idx[i], rejected[i])
+        n_rejected += len(rejected)
         F_parts.append(out["forces"])
         idx_parts.append(idx)
         if wrt:
@@ -1046,7 +1194,12 @@ def _collect(gen, muscles, wrt, want_diag):
             msgs = out["message"] if out["message"] is not None else [""] * c
             diag_parts.append(pd.DataFrame({"status": out["status"],
                                             "residual": out["residual"],
-                                            "nit": out["nit"], "message": msgs}))
+                                            "nit": out["nit"], "nonunique": out["nonunique"],
+                                            "message": msgs}))
+    if n_rejected and not want_diag:
+        warnings.warn(f"{n_rejected} case(s) rejected (NaN forces; status \"plan_error\" with "
+                      f"diagnostics=True), the first at case {first[0]!r}: {first[1]}",
+                      InvstatWarning, stacklevel=3)
     n = len(muscles)
     # one copy into a column-major block, which pandas then wraps without copying
     F = np.empty((n, sum(p.shape[0] for p in F_parts))).T
@@ -1064,7 +1217,7 @@ def _collect(gen, muscles, wrt, want_diag):
     diag = None
     if want_diag:
         table = (pd.concat(diag_parts, ignore_index=True) if diag_parts else
-                 pd.DataFrame(columns=["status", "residual", "nit", "message"]))
+                 pd.DataFrame(columns=["status", "residual", "nit", "nonunique", "message"]))
         table.index = index
         diag = BatchDiagnostics(table=table, method=method)
     return forces, jac, diag
@@ -1134,6 +1287,22 @@ def solve_batch(model: str | Path | Model, criterion: str | Criterion = "spring"
     PlanError
         Unknown key, wrong shape, non-finite value, a key whose segment or pivot is missing.
     OptionError, UnknownCriterionError, ModelFileError
+
+    Warns
+    -----
+    InvstatWarning
+        Without ``diagnostics``, when cases were rejected (below), naming the first.
+
+    Notes
+    -----
+    A case whose plan or parameter values :meth:`invstat.statics.Equilibrium.check_geometry`
+    rejects (a muscle insertion moved onto or past its origin, non-finite statics), for which
+    :func:`invstat.solve` raises :class:`~invstat.errors.PlanError`, gets a row of NaN forces
+    (and NaN derivatives) and, in the diagnostics, status ``"plan_error"`` with that
+    PlanError's message; the other cases are solved as usual. The compiled closed forms
+    screen every case in the same call as the forces (minimum line length, minimum cosine
+    between each line of action and its nominal one); cases near a limit are re-checked with
+    ``check_geometry`` itself, so batch and one-at-a-time reject exactly the same cases.
 
     Examples
     --------

@@ -247,3 +247,45 @@ def test_optimisation_jacobian_batch_equals_sensitivity(model, name):
         np.testing.assert_allclose(J[i], s.jacobian, rtol=RTOL, atol=1e-9)
         np.testing.assert_allclose(forces.iloc[i].to_numpy(), s.forces, rtol=1e-9,
                                    atol=1e-9 * np.max(s.forces))
+
+
+TIE_BREAK = ["min_force", "min_max_activation", "min_joint_reaction"]
+
+
+@pytest.mark.parametrize("name", TIE_BREAK)
+def test_batch_nonunique_flag_equals_solve(model, name):
+    """The per-case ``nonunique`` column equals invstat.solve's flag. min_force: non-unique
+    at the nominal plan (force ranges ~750 N), unique at most plans, and at cases 7 and 8
+    non-unique with ranges of only a few times the threshold (a thin optimal set: the
+    superficial masseters are nearly parallel), so both values and near-threshold cases
+    occur."""
+    if name not in invstat.available_criteria():
+        pytest.skip(f"{name} not registered on this branch")
+    rng = np.random.default_rng(7)
+    plans = pd.DataFrame({"dtr": rng.uniform(-10, 10, 9), "drot": rng.uniform(-5, 5, 9),
+                          "yaw_left": rng.uniform(-5, 5, 9)})
+    plans.loc[0] = 0.0
+    forces, diag = solve_batch(model, name, plans, diagnostics=True)
+    rows = _one_at_a_time(model, plans, name)
+    assert diag.table["nonunique"].tolist() == [r.nonunique for r in rows]
+    if name == "min_force":
+        assert np.flatnonzero(diag.table["nonunique"]).tolist() == [0, 7, 8]
+        ratio = [max(b - a for a, b in r.info["force_ranges"].values())
+                 / (invstat.tolerances.NONUNIQUE_RTOL * max(np.max(r.x), 1.0)) for r in rows]
+        assert ratio[0] > 1e6 and all(1.0 < ratio[i] < 100.0 for i in (7, 8)), ratio
+    for i, r in enumerate(rows):
+        np.testing.assert_allclose(forces.iloc[i].to_numpy(), r.x, rtol=RTOL,
+                                   atol=RTOL * np.max(np.abs(r.x)))
+        assert ("not unique" in diag.table["message"].iloc[i]) == r.nonunique
+
+
+def test_nonunique_column_of_closed_form_and_loop_paths(model):
+    invstat.register_criterion(_LoopSpring, replace=True)
+    plans = pd.DataFrame({"dtr": [0.0, 2.0], "pitch_right": [170.0, 0.0]})
+    for name in ("spring", "_test_loop_spring"):
+        forces, diag = solve_batch(model, name, plans, diagnostics=True)
+        assert diag.table["nonunique"].tolist() == [False, False]
+        # the loop path rejects the plan past the origin like the compiled path
+        assert diag.table["status"].tolist() == ["plan_error", "optimal"]
+        assert "past its origin" in diag.table["message"].iloc[0]
+        assert np.isnan(forces.iloc[0]).all()

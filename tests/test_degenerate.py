@@ -247,13 +247,138 @@ def test_mechanism_every_criterion(name):
         invstat.solve(m, name)
 
 
-@pytest.mark.xfail(strict=True, reason="open: solve_batch does not run Equilibrium.check_geometry;"
-                   " a plan turning a muscle past its origin gets 'optimal' forces in a batch")
 def test_batch_rejects_plan_past_origin_like_solve():
     import pandas as pd
 
     from invstat.batch import solve_batch
 
-    _, diag = solve_batch("default", "spring", pd.DataFrame({"pitch_right": [0.0, 170.0]}),
-                          diagnostics=True)
+    forces, diag = solve_batch("default", "spring", pd.DataFrame({"pitch_right": [0.0, 170.0]}),
+                               diagnostics=True)
     assert diag.table["status"].iloc[1] != "optimal"
+    # the batch returns no numbers for it, and says what solve() says
+    with pytest.raises(PlanError) as exc:
+        invstat.solve("default", plan={"pitch_right": 170.0})
+    assert diag.table["status"].tolist() == ["optimal", "plan_error"]
+    assert np.isnan(forces.iloc[1]).all() and np.isfinite(forces.iloc[0]).all()
+    assert np.isnan(diag.table["residual"].iloc[1])
+    assert diag.table["message"].iloc[1] == "PlanError: " + " ".join(str(exc.value).split())
+    assert "superficial_masseter_right' past its origin" in diag.table["message"].iloc[1]
+
+
+def _distal_flat_model():
+    """test_plan_moving_insertion_onto_origin_names_the_muscle's model: dtr=10 puts the
+    insertion of 'flat' on its origin, dtr=15 past it."""
+    d = hinge([{"insertion": [0.0, 30.0, 0.0], "origin": [0.0, 40.0, 0.0],
+                "stiffness": 10.0, "name": "flat"},
+               {**vertical_muscle(20.0, stiffness=5.0), "name": "up"}])
+    d["segments"] = {"distal": {}}
+    for t in ("supports", "loads", "muscles"):
+        for v in d[t].values():
+            v["segment"] = "distal"
+    return invstat.model_from_dict(d)
+
+
+def _solve_messages(m, criterion, plans, params=False):
+    """Per row: None if invstat.solve succeeds, else the PlanError message as the batch has
+    it."""
+    out = []
+    for _, row in plans.iterrows():
+        kw = {"params": dict(row)} if params else {"plan": dict(row)}
+        try:
+            invstat.solve(m, criterion, **kw)
+            out.append(None)
+        except PlanError as exc:
+            out.append("PlanError: " + " ".join(str(exc).split()))
+    return out
+
+
+def _limit_angle(eq, key, lo, hi):
+    """Bisect the plan value of ``key`` where check_geometry starts to reject (to 1 ulp)."""
+    def ok(a):
+        try:
+            eq.check_geometry(eq.parameter_vector({key: a}, None))
+            return True
+        except PlanError:
+            return False
+    assert ok(lo) and not ok(hi)
+    while np.nextafter(lo, hi) != hi:
+        mid = 0.5 * (lo + hi)
+        if mid in (lo, hi):
+            break
+        lo, hi = (mid, hi) if ok(mid) else (lo, mid)
+    return lo, hi
+
+
+@pytest.mark.parametrize(("criterion", "jit"), [("spring", False), ("spring", True),
+                                                ("min_force_squared", None)])
+def test_batch_and_solve_reject_the_same_cases(criterion, jit):
+    """Onto / past the origin, right at the limit angle (1 ulp apart), compiled (VM, JIT),
+    Clarabel batch path: exactly the cases invstat.solve rejects, with its message."""
+    import pandas as pd
+
+    from invstat.batch import solve_batch
+    from invstat.statics import equilibrium
+
+    if criterion not in invstat.available_criteria():
+        pytest.skip(f"{criterion} not registered")
+    m = _distal_flat_model()
+    plans = pd.DataFrame({"dtr": [5.0, 10.0, 15.0, 0.0]})
+    forces, diag = solve_batch(m, criterion, plans, diagnostics=True, jit=jit)
+    expect = _solve_messages(m, criterion, plans)
+    assert [s == "plan_error" for s in diag.table["status"]] == [e is not None for e in expect]
+    assert [e is not None for e in expect] == [False, True, True, False]
+    for i, e in enumerate(expect):
+        if e is not None:
+            assert diag.table["message"].iloc[i] == e
+            assert np.isnan(forces.iloc[i]).all()
+    assert "onto its origin" in expect[1] and "past its origin" in expect[2]
+
+    lo, hi = _limit_angle(equilibrium(invstat.load_model("default")), "pitch_right", 0.0, 170.0)
+    assert 62.0 < lo < 63.0
+    plans = pd.DataFrame({"pitch_right": [lo, hi, 0.0, lo - 1e-9, hi + 1e-9, 90.0, -170.0]})
+    forces, diag = solve_batch("default", criterion, plans, diagnostics=True, jit=jit)
+    expect = _solve_messages("default", criterion, plans)
+    rejected = (diag.table["status"] == "plan_error").tolist()
+    assert rejected == [e is not None for e in expect]
+    assert rejected[:2] == [False, True]
+    assert np.isnan(forces[diag.table["status"] == "plan_error"]).all().all()
+    assert np.isfinite(forces[diag.table["status"] != "plan_error"]).all().all()
+
+
+def test_batch_rejects_parameter_override_and_warns_without_diagnostics():
+    import pandas as pd
+
+    from invstat.batch import jacobian_batch, solve_batch
+
+    keys = ["muscles.a.insertion.x", "muscles.a.insertion.y", "muscles.a.insertion.z"]
+    m = several_model()
+    good = [m.parameters()[k] for k in keys]
+    plans = pd.DataFrame([good, [25.0, 20.0, 80.0]], columns=keys)
+    forces, diag = solve_batch(m, "spring", plans, diagnostics=True)
+    assert diag.table["status"].tolist() == ["optimal", "plan_error"]
+    assert diag.table["message"].iloc[1] == _solve_messages(m, "spring", plans, True)[1]
+    assert "onto its origin" in diag.table["message"].iloc[1]
+    with pytest.warns(InvstatWarning, match=r"1 case\(s\) rejected .*the first at case 1: "
+                      r"PlanError: the parameter values"):
+        forces = solve_batch(m, "spring", plans)
+    assert np.isnan(forces.iloc[1]).all() and np.isfinite(forces.iloc[0]).all()
+    with pytest.warns(InvstatWarning, match="rejected"):
+        forces, jac = jacobian_batch("default", "spring",
+                                     pd.DataFrame({"pitch_right": [170.0, 1.0]}),
+                                     wrt=["dtr", "drot"])
+    assert np.isnan(jac.iloc[0]).all() and np.isfinite(jac.iloc[1]).all()
+    assert np.isnan(forces.iloc[0]).all()
+
+
+def test_sweep_rejected_cases_exit_2_and_name_the_plan(capsys):
+    from invstat.cli import main
+
+    code = main(["sweep", "default", "--grid", "pitch_right=0,170", "--out", "-",
+                 "--no-progress"])
+    captured = capsys.readouterr()
+    assert code == PlanError.exit_code == 2
+    rows = captured.out.strip().splitlines()
+    assert rows[2].startswith("170.0,,") and ",plan_error," in rows[2]
+    assert "1 optimal, 1 plan_error" in captured.err
+    assert ("the first (pitch_right=170): PlanError: the plan pitch_right=170 would move the "
+            "insertion of muscle 'superficial_masseter_right' past its origin") in captured.err

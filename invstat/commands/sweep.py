@@ -189,6 +189,7 @@ def _frame(keys, cases, muscles, out, wrt):
                 cols[f"d_{m}/d_{w}"] = J[:, j, i]
     cols["status"] = out["status"]
     cols["residual"] = out["residual"]
+    cols["nonunique"] = out["nonunique"]
     return pd.DataFrame(cols)
 
 
@@ -247,7 +248,13 @@ def run(args) -> int:
                            chunk_size=size, jit=args.jit, threads=args.threads,
                            scheduler=args.scheduler,
                            progress=lambda done: progress.update(task, completed=done))
+        first_rejected = None
         for _, out in gen:
+            if out.get("rejected") and first_rejected is None:
+                i = min(out["rejected"])
+                first_rejected = (", ".join(f"{k}={v:g}" for k, v in
+                                            zip(grid.keys, out["cases"][i], strict=True)),
+                                  out["rejected"][i])
             for s, c in zip(*np.unique(out["status"].astype(str), return_counts=True),
                             strict=True):
                 counts[str(s)] = counts.get(str(s), 0) + int(c)
@@ -263,10 +270,15 @@ def run(args) -> int:
 
     if args.out != "-":
         _print_summary(grid, muscles, stats, counts, args, crit.name, model)
-    worst = max((EXIT_CODES[s] for s in counts), default=0)
+    # "plan_error": cases whose plan Equilibrium.check_geometry rejects (NaN rows), bad input
+    codes = {**EXIT_CODES, "plan_error": PlanError.exit_code}
+    worst = max((codes[s] for s in counts), default=0)
     if worst:
         summary = ", ".join(f"{n} {s}" for s, n in sorted(counts.items()))
         sys.stderr.write(f"invstat: not every case is optimal: {summary}\n")
+        if first_rejected:
+            sys.stderr.write(f"invstat: {counts.get('plan_error', 0)} case(s) rejected, the "
+                             f"first ({first_rejected[0]}): {first_rejected[1]}\n")
     return worst
 
 
