@@ -209,26 +209,36 @@ def _remove_jit_directory(path: str) -> None:
     shutil.rmtree(path, ignore_errors=True)
 
 
-def _geometry_expression(eq: Equilibrium):
-    """SX (3,) of ``eq.p``: [min line length (mm), min cosine between each muscle's line of
-    action and its nominal one, sum of both vectors (non-finite if any entry is)].
+def _geometry_expression(eq: Equilibrium, forces=None):
+    """SX scalar of ``eq.p``, the compiled screen of
+    :meth:`~invstat.statics.Equilibrium.check_geometry`: 0 unless the case is near or past one
+    of its limits (then a positive count), i.e. the number of muscles whose line length is
+    below ``tolerances.COINCIDENT_MM`` (plus :data:`GEOMETRY_MARGIN`), plus the number whose
+    ``(origin - insertion) . u0`` (``u0`` the nominal unit line of action; the cosine of
+    ``check_geometry`` times the line length, negative exactly when the line turns by more
+    than 90 degrees) is below :data:`GEOMETRY_MARGIN` mm, plus 1 if the sum of ``forces``
+    (else of the line lengths) is non-finite.
 
-    The compiled screen of :meth:`~invstat.statics.Equilibrium.check_geometry`."""
+    Comparisons and sums only (no division, no min): next to the forces it costs a few
+    percent."""
     import casadi as ca
 
     s0 = eq.numeric(eq.p0)
     u0 = (s0.origin - s0.insertion) / s0.line_length[:, None]
     d = eq.origin - eq.insertion  # (n, 3)
     ell = eq.line_length
-    cos = ca.vertcat(*[ca.dot(d[i, :].T, ca.DM(u0[i])) / ell[i] for i in range(eq.n_muscles)])
-    return ca.vertcat(ca.mmin(ell), ca.mmin(cos), ca.sum1(ell) + ca.sum1(cos))
+    short = tol.COINCIDENT_MM * (1.0 + GEOMETRY_MARGIN) + GEOMETRY_MARGIN
+    count = ca.SX(0.0)
+    for i in range(eq.n_muscles):
+        count += (ell[i] < short) + (ca.dot(d[i, :].T, ca.DM(u0[i])) < GEOMETRY_MARGIN)
+    total = ca.sum1(forces if forces is not None else ell)
+    return count + ca.logic_not(ca.fabs(total) <= 1e300)  # NaN and +-inf fail "<="
 
 
 def _suspect_geometry(g: np.ndarray) -> np.ndarray:
-    """(c,) bool: cases whose screen ``g`` ((c, 3), :func:`_geometry_expression`) is near or
-    past a limit of ``check_geometry`` (or non-finite)."""
-    return ~((g[:, 0] >= tol.COINCIDENT_MM * (1.0 + GEOMETRY_MARGIN) + GEOMETRY_MARGIN)
-             & (g[:, 1] >= GEOMETRY_MARGIN) & np.isfinite(g[:, 2]))
+    """(c,) bool: the cases whose screen ``g`` ((c,), :func:`_geometry_expression`) is not 0:
+    these are re-checked with ``check_geometry``."""
+    return ~(g == 0.0)
 
 
 def _reject_geometry(eq: Equilibrium, names, base, X, suspect) -> dict[int, str]:
@@ -267,7 +277,7 @@ class _Compiled:
                           for i in range(base.size)])
         F = ca.substitute(forces, eq.p, pe)
         # the screen of Equilibrium.check_geometry, in the same call (always on)
-        outs = [F, ca.substitute(_geometry_expression(eq), eq.p, pe)]
+        outs = [F, ca.substitute(_geometry_expression(eq, forces), eq.p, pe)]
         if wrt:
             xw = ca.vertcat(*[x[inputs.index(w)] for w in wrt])
             outs.append(ca.reshape(ca.jacobian(F, xw), self.n * self.k, 1))  # column-major
@@ -337,7 +347,7 @@ class _Compiled:
         # numpy is column-major (m, c), the layout of the mapped function.
         Xc = np.ascontiguousarray(X, dtype=float)
         F = np.empty((c, self.n))
-        geometry = np.empty((c, 3))
+        geometry = np.empty(c)
         outs = [F, geometry]
         J = None
         if self.k:
@@ -442,8 +452,7 @@ def _solve_chunk(eq: Equilibrium, crit: Criterion, names, base, X, wrt, jit, thr
         out["message"] = None
         geometry = out.pop("geometry")
         # cases check_geometry rejects (invstat.solve raises PlanError): no numbers
-        rejected = _reject_geometry(eq, names, base, X, _suspect_geometry(geometry)
-                                    | ~np.isfinite(out["forces"]).all(axis=1))
+        rejected = _reject_geometry(eq, names, base, X, _suspect_geometry(geometry))
         rows = np.fromiter(rejected, np.intp, len(rejected))
         out["forces"][rows] = np.nan
         if "jacobian" in out:
@@ -597,7 +606,7 @@ class _OptimisationBatch:
         """Solve the cases ``X``; those ``check_geometry`` rejects get NaN and "plan_error"."""
         P = _full_parameters(self.eq, names, base, X)
         g = np.asarray(self._geometry.map(X.shape[0])(P) if X.shape[0] > 1
-                       else self._geometry(P[:, 0]), float).reshape(3, -1).T
+                       else self._geometry(P[:, 0]), float).ravel()
         rejected = _reject_geometry(self.eq, names, base, X, _suspect_geometry(g))
         if not rejected:
             with self._lock:  # one solver state per batch object (Dask workers: threads)
