@@ -19,6 +19,10 @@ threads over the cases of a chunk, so a chunk costs one call.
 Criteria without a closed form are solved case by case with their own ``solve`` (the result is
 then exactly the one-at-a-time result); each case's status, residual and message are kept.
 
+A case whose plan :meth:`~invstat.statics.Equilibrium.check_geometry` rejects (``invstat.solve``
+raises PlanError) gets NaN forces and status ``"plan_error"`` with that message; closed forms
+screen for it in the same compiled call as the forces (see :func:`solve_batch`, Notes).
+
 Every case is one column of the parameter vector ``p = [plan ; model parameters]``
 (:class:`invstat.statics.Equilibrium`): the plan's columns name entries of ``p`` (plan keys such
 as ``dtr``, or model-parameter names such as ``loads.bite_right_first_molar.magnitude``); every
@@ -72,9 +76,10 @@ IPOPT_WARM_START = {"ipopt.warm_start_init_point": "yes", "ipopt.mu_init": 1e-6,
 #: :class:`~invstat.errors.PlanError` for it; the batch gives a NaN row, see :func:`solve_batch`).
 _STATUS_CODES = {"optimal": 0, "optimal_inaccurate": 1, "infeasible": 2, "iteration_limit": 3,
                  "solver_error": 4, "plan_error": 5}
-#: Margins of the compiled geometry screen: a case within them of the limits of
-#: ``Equilibrium.check_geometry`` (line length ``tolerances.COINCIDENT_MM``, cosine 0) is
-#: re-checked with ``check_geometry`` itself, so batch and one-at-a-time reject the same cases.
+#: Margin (mm) of the compiled geometry screen (:func:`_geometry_expression`): a case within
+#: it of a limit of ``Equilibrium.check_geometry`` (line length ``tolerances.COINCIDENT_MM``;
+#: the line of action at 90 degrees from its nominal one) is re-checked with
+#: ``check_geometry`` itself, so batch and one-at-a-time reject exactly the same cases.
 GEOMETRY_MARGIN = 1e-9
 _STATUS_ARRAY = np.array(list(_STATUS_CODES), dtype=object)
 
