@@ -77,7 +77,7 @@ def hinge_dict(muscles: Sequence[dict], *, bite_y: float = 60.0, bite: float = 1
             if key in m:
                 d[key] = m[key]
         ms[m.get("name", f"m{i}")] = d
-    # copies: a test that edits the returned data must not change the shared templates
+    # fresh copies: tests may edit the returned data without changing later calls
     return {"name": "hinge", "source": "tests/problems.py", "frame": copy.deepcopy(FRAME),
             "segments": {"body": {}}, "supports": copy.deepcopy(HINGE_SUPPORTS), "muscles": ms,
             "loads": {"bite": {"segment": "body", "point": [bite_x, bite_y, 0.0],
