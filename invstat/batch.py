@@ -567,10 +567,10 @@ class _OptimisationBatch:
         self._geometry = ca.Function("geometry", [p], [_geometry_expression(eq)])
         self.tie_break = (crit.params.get("tie_break", "min_norm") == "min_norm"
                           and form.conic)
-        if self.tie_break:
-            from .optimise import _functions
+        from .optimise import _functions
 
-            self._hessian = _functions(crit, eq, form)["H"]  # the one-at-a-time Hessian
+        # the one-at-a-time objective functions: uniqueness test and polish, as in solve()
+        self._fns = _functions(crit, eq, form)
         if self.kind == "ipopt":
             from .backends import IpoptBackend
 
@@ -650,10 +650,18 @@ class _OptimisationBatch:
             xs, status, native, nit, fun = self._first.run(P)
         else:
             self._ipopt._last = None  # each chunk starts cold: results independent of chunking
+            from .optimise import _polish
+
             for i in range(c):
                 sol = self._ipopt.solve(P[:, i], warm_start=True)
                 xs[i], status[i], native[i], nit[i] = sol.x, sol.status, sol.native_status, \
                     sol.nit
+                if sol.status in ("optimal", "optimal_inaccurate"):
+                    # as solve_formulation: every Ipopt optimum is polished on its active set
+                    # (its answer near a degenerate bound depends on the start otherwise)
+                    polished = _polish(self.form, self._fns, P[:, i], sol.x)
+                    if polished is not None:
+                        xs[i], status[i] = polished["x"], "optimal"
         ok = status == "optimal"
         tied = np.zeros(c, bool)
         failed2 = np.zeros(c, bool)
@@ -711,7 +719,7 @@ class _OptimisationBatch:
         return the cases whose second stage failed."""
         cols = np.flatnonzero(tied)
         nx = self.form.nx
-        H = np.asarray(self._map(self._hessian, cols.size)(xs[cols].T, P[:, cols]),
+        H = np.asarray(self._map(self._fns["H"], cols.size)(xs[cols].T, P[:, cols]),
                        float).reshape(nx, cols.size, nx)
         Q = np.empty((P.shape[0] + nx + 2, cols.size))
         for j, i in enumerate(cols):  # as invstat.optimise._face_parameters
@@ -746,20 +754,12 @@ class _OptimisationBatch:
         return failed
 
     def _maybe_nonunique(self, P, xs, ok) -> np.ndarray:
-        """As ``invstat.optimise._maybe_nonunique``, for every case (True: tie-break)."""
+        """``invstat.optimise._maybe_nonunique`` for every case (True: tie-break needed)."""
+        from .optimise import _maybe_nonunique
+
         out = np.zeros(P.shape[1], bool)
-        cols = np.flatnonzero(ok)
-        nx = self.form.nx
-        Hall = np.asarray(self._map(self._hessian, cols.size)(xs[cols].T, P[:, cols]),
-                          float).reshape(nx, cols.size, nx)
-        for j, i in enumerate(cols):
-            H = Hall[:, j, :]
-            Hs = 0.5 * (H + H.T)
-            w, V = np.linalg.eigh(Hs)
-            scale = max(float(np.max(np.abs(w), initial=0.0)), 1e-300)
-            null = V[:, w <= 1e-9 * scale]
-            out[i] = bool(null.size and np.max(np.abs(null[self.force_index, :]),
-                                               initial=0.0) > 1e-6)
+        for i in np.flatnonzero(ok):
+            out[i] = _maybe_nonunique(self.form, self._fns, P[:, i], xs[i])
         return out
 
 

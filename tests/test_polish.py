@@ -103,18 +103,12 @@ def _batch_vs_one(data, name):
                                    atol=1e-10 * np.max(np.abs(r.x)))
 
 
-@pytest.mark.xfail(strict=True, reason="open: batch._OptimisationBatch._maybe_nonunique still "
-                   "tests the Hessian alone, so the batch runs the minimum-norm second stage "
-                   "where solve() (null([J_eq; P]) test) sees a unique optimum: 3e-9 apart")
 def test_batch_uniqueness_test_matches_solve():
     model = hinge_dict([vertical_muscle(30.0), vertical_muscle(10.0),
                         vertical_muscle(20.0, x=5.0)])
     _batch_vs_one(model, "min_joint_reaction")
 
 
-@pytest.mark.xfail(strict=True, reason="open (before the polish too): the batch's warm-started "
-                   "Ipopt reports Solve_Succeeded with the idle zero-arm muscle at ~1e-5 N, "
-                   "solve() polishes it to 0: 3.6e-7 apart")
 def test_batch_min_stress_cubed_zero_arm_matches_solve():
     from test_criteria_regressions import ZERO_ARM_SC
 
