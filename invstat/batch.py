@@ -754,12 +754,30 @@ class _OptimisationBatch:
         return failed
 
     def _maybe_nonunique(self, P, xs, ok) -> np.ndarray:
-        """``invstat.optimise._maybe_nonunique`` for every case (True: tie-break needed)."""
+        """``invstat.optimise._maybe_nonunique`` for every case (True: tie-break needed).
+
+        A mapped prefilter first: a direction two optima may differ by lies in the null space
+        of the Hessian, so where that null space has no force part (e.g. a strictly convex
+        objective in F) the optimum is unique without the per-case test.
+        """
         from .optimise import _maybe_nonunique
 
         out = np.zeros(P.shape[1], bool)
-        for i in np.flatnonzero(ok):
-            out[i] = _maybe_nonunique(self.form, self._fns, P[:, i], xs[i])
+        cols = np.flatnonzero(ok)
+        if not cols.size:
+            return out
+        nx = self.form.nx
+        Hall = np.asarray(self._map(self._fns["H"], cols.size)(xs[cols].T, P[:, cols]),
+                          float).reshape(nx, cols.size, nx)
+        for j, i in enumerate(cols):
+            H = Hall[:, j, :]
+            w, V = np.linalg.eigh(0.5 * (H + H.T))
+            scale = max(float(np.max(np.abs(w), initial=0.0)), 1e-300)
+            # a permissive threshold (1e-3, far above the 1e-6 of the exact test) so that no
+            # direction the exact test calls null escapes the prefilter
+            null = V[:, w <= 1e-3 * scale]
+            if null.size and np.max(np.abs(null[self.force_index, :]), initial=0.0) > 1e-6:
+                out[i] = _maybe_nonunique(self.form, self._fns, P[:, i], xs[i])
         return out
 
 
