@@ -341,6 +341,24 @@ IPOPT_OPTIONS = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
                  "ipopt.honor_original_bounds": "yes"}
 
 
+def _extend_nlp_rows(block, g: list, lbg: list, ubg: list) -> None:
+    """Append a constraint block to NLP rows ``lbg <= g <= ubg``.
+
+    A second-order cone ``t >= |v|`` becomes ``t >= 0, t^2 - |v|^2 >= 0`` (smooth, for Ipopt);
+    zero rows get ``0 <= g <= 0`` and nonnegative rows ``0 <= g``.
+    """
+    if block.kind == "soc":
+        t, v = block.expr[0], block.expr[1:]
+        g += [t, t ** 2 - ca.sumsqr(v)]
+        lbg += [0.0, 0.0]
+        ubg += [math.inf, math.inf]
+        return
+    for i in range(int(block.expr.numel())):
+        g.append(block.expr[i])
+        lbg.append(0.0)
+        ubg.append(0.0 if block.kind == "zero" else math.inf)
+
+
 class IpoptBackend(Backend):
     name = "ipopt"
     capabilities = frozenset({"linear", "quadratic", "smooth", "zero", "nonneg", "soc"})
@@ -373,10 +391,7 @@ class IpoptProblem:
         g, lbg, ubg = [], [], []
         for b in _ordered_blocks(form):
             if b.kind == "soc":
-                t, v = b.expr[0], b.expr[1:]
-                g += [t, t ** 2 - ca.sumsqr(v)]
-                lbg += [0.0, 0.0]
-                ubg += [math.inf, math.inf]
+                _extend_nlp_rows(b, g, lbg, ubg)
                 continue
             J = ca.jacobian(b.expr, x)
             for i in range(int(b.expr.numel())):

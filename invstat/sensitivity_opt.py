@@ -32,7 +32,6 @@ two derivatives are compared (``info["nlpsol_vs_kkt"]``).
 from __future__ import annotations
 
 import itertools
-import math
 from collections import OrderedDict
 
 import casadi as ca
@@ -528,23 +527,14 @@ def _kkt_hessian(eq, form, Rz, z, V, xs, lam, p, idx, active):
 def _nlpsol_jacobian(eq, form, xs, p, idx):
     """Parametric sensitivity of an Ipopt solve (casadi nlpsol, clip_inactive_lam), cached per
     formulation and parameters."""
-    from .backends import IPOPT_OPTIONS
+    from .backends import IPOPT_OPTIONS, _extend_nlp_rows
 
     x, P = form.x, form.p
 
     def build():
         g, lbg, ubg = [], [], []
         for b in form.blocks:
-            if b.kind == "soc":
-                t, v = b.expr[0], b.expr[1:]
-                g += [t, t ** 2 - ca.sumsqr(v)]
-                lbg += [0.0, 0.0]
-                ubg += [math.inf, math.inf]
-                continue
-            for i in range(int(b.expr.numel())):
-                g.append(b.expr[i])
-                lbg.append(0.0)
-                ubg.append(0.0 if b.kind == "zero" else math.inf)
+            _extend_nlp_rows(b, g, lbg, ubg)
         V, _ = _output_expression(eq, form)
         opts = {**IPOPT_OPTIONS, "clip_inactive_lam": True}
         try:
