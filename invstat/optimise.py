@@ -78,6 +78,10 @@ def _functions(crit, eq, form: Formulation) -> dict:
             # constraint rows (affine in x): Jacobian and value, zero rows and nonneg rows
             "E": ca.Function("E", [x, p], [ca.jacobian(e, x), e]),
             "C": ca.Function("C", [x, p], [ca.jacobian(c, x), c]),
+            # fused for the polish (one call instead of several: casadi call overhead)
+            "EC": ca.Function("EC", [x, p], [ca.jacobian(e, x), e, ca.jacobian(c, x), c]),
+            "fgH": ca.Function("fgH", [x, p], [form.objective, ca.gradient(form.objective, x),
+                                               ca.hessian(form.objective, x)[0]]),
         }
     return cache[key]
 
@@ -137,8 +141,7 @@ def _polish(form: Formulation, fns, p, x) -> dict | None:
     x0 = np.asarray(x, float)
     if not np.all(np.isfinite(x0)):
         return None
-    Je, e0 = (np.asarray(ca.DM(v), float) for v in fns["E"](x0, p))
-    Jc, c0 = (np.asarray(ca.DM(v), float) for v in fns["C"](x0, p))
+    Je, e0, Jc, c0 = (np.asarray(ca.DM(v), float) for v in fns["EC"](x0, p))
     e0, c0 = e0.ravel(), c0.ravel()
     Je, Jc = Je.reshape(e0.size, -1), Jc.reshape(c0.size, -1)
     nx = x0.size
@@ -146,19 +149,25 @@ def _polish(form: Formulation, fns, p, x) -> dict | None:
     row_scale = np.maximum(1.0, np.sum(np.abs(Jc), axis=1) * xscale)
     bscale = 1.0 + float(np.max(np.abs(np.concatenate([Je @ x0 - e0, Jc @ x0 - c0])),
                                 initial=0.0))
-    f0 = float(fns["f"](x0, p))
+    fgH0 = fns["fgH"](x0, p)
+    f0 = float(fgH0[0])
     rt = tol.POLISH_KKT_RTOL
+
+    def fgH(x):
+        if x is x0:
+            return fgH0
+        return fns["fgH"](x, p)
 
     def newton(S):
         A = np.vstack([Je, Jc[S]])
         m = A.shape[0]
-        x = x0.copy()
+        x = x0  # never modified in place (x = x + dx below)
         y = np.zeros(m)
         steps = 0
         while steps < tol.POLISH_ITERATIONS:
             steps += 1
-            g = np.asarray(fns["g"](x, p), float).ravel()
-            H = np.asarray(fns["H"](x, p), float)
+            _, g, H = fgH(x)
+            g, H = np.asarray(g, float).ravel(), np.asarray(H, float)
             r = np.concatenate([e0 + Je @ (x - x0), (c0 + Jc @ (x - x0))[S]])
             K = np.block([[H, -A.T], [A, np.zeros((m, m))]])
             if (not np.all(np.isfinite(K))
@@ -183,7 +192,8 @@ def _polish(form: Formulation, fns, p, x) -> dict | None:
             S = S | violated
             continue
         z = y[e0.size:]
-        g = np.asarray(fns["g"](x, p), float).ravel()
+        fx, g, _ = fgH(x)
+        g = np.asarray(g, float).ravel()
         gscale = 1.0 + float(np.max(np.abs(g), initial=0.0))
         if z.size and float(z.min()) < -rt * gscale:
             S[np.flatnonzero(S)[int(np.argmin(z))]] = False
@@ -191,7 +201,7 @@ def _polish(form: Formulation, fns, p, x) -> dict | None:
         A = np.vstack([Je, Jc[S]])
         stat = float(np.max(np.abs(g - A.T @ y), initial=0.0)) / gscale
         prim = float(np.max(np.abs(e0 + Je @ (x - x0)), initial=0.0)) / bscale
-        f = float(fns["f"](x, p))
+        f = float(fx)
         # convexity: f(x0) >= f(x) + g.(x0 - x) = f(x) + y_e.e(x0) + z.c_S(x0), so a KKT point
         # of a convex problem is at most this above the (slightly infeasible) solver point
         allowed = (f0 + abs(float(y[:e0.size] @ e0)) + float(z @ np.maximum(-c0[S], 0.0))
