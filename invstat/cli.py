@@ -92,6 +92,13 @@ def parse_assignments(items: Sequence[str] | None, what: str, *,
     return out
 
 
+def add_model_argument(parser: argparse.ArgumentParser, default: str = "default") -> None:
+    """The shared optional positional ``MODEL`` (a file or a bundled name)."""
+    what = ("the bundled default model" if default == "default" else default)
+    parser.add_argument("model", nargs="?", default=default,
+                        help=f"model file or bundled name (default: {what})")
+
+
 def add_plan_argument(parser: argparse.ArgumentParser) -> None:
     """The shared ``--plan KEY=VALUE`` option (repeatable)."""
     parser.add_argument("--plan", action="append", metavar="KEY=VALUE", default=[],

@@ -7,12 +7,13 @@ import json
 import math
 import sys
 
+from ..cli import add_model_argument
+
 HELP = "calibrate spring stiffnesses to target muscle forces (Pachnicz & Strozyk Steps I-II)"
 
 
 def configure(p: argparse.ArgumentParser) -> None:
-    p.add_argument("model", nargs="?", default="dynjaw",
-                   help="model file or bundled name (default: dynjaw)")
+    add_model_argument(p, default="dynjaw")
     p.add_argument("--targets", default="table1",
                    help="CSV of target forces ('muscle,force_N' or the paper's Table 1 layout "
                         "'muscle,working_N,balancing_N'), or 'table1' (bundled Korioth & Hannam "

@@ -5,7 +5,13 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..cli import EXIT_CODES, add_option_argument, add_plan_argument, parse_assignments
+from ..cli import (
+    EXIT_CODES,
+    add_model_argument,
+    add_option_argument,
+    add_plan_argument,
+    parse_assignments,
+)
 
 HELP = ("solve one model under several criteria: side-by-side table (N), grouped bar chart "
         "PNG and CSV")
@@ -15,8 +21,7 @@ DEFAULT = ("spring,min_force,min_force_squared,min_stress_cubed,polynomial,"
 
 
 def configure(p: argparse.ArgumentParser) -> None:
-    p.add_argument("model", nargs="?", default="default",
-                   help="model file or bundled name (default: the bundled default model)")
+    add_model_argument(p)
     p.add_argument("--criteria", default=DEFAULT,
                    help=f"comma-separated registered criteria (default: {DEFAULT})")
     add_plan_argument(p)

@@ -6,15 +6,14 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..cli import add_plan_argument, parse_assignments
+from ..cli import add_model_argument, add_plan_argument, parse_assignments
 
 HELP = ("check the mandible mesh against the model, split it into the BSSO segments and write "
         "the displaced segments (STL, PLY or OBJ) with an overlap/gap report")
 
 
 def configure(p: argparse.ArgumentParser) -> None:
-    p.add_argument("model", nargs="?", default="default",
-                   help="model file or bundled name (default: the bundled default model)")
+    add_model_argument(p)
     add_plan_argument(p)
     p.add_argument("--out", "-O", help="write the (displaced) segments to this file: .stl, "
                                        ".ply or .obj")

@@ -7,15 +7,14 @@ import argparse
 import json
 import sys
 
-from ..cli import add_option_argument, add_plan_argument, parse_assignments
+from ..cli import add_model_argument, add_option_argument, add_plan_argument, parse_assignments
 
 HELP = ("Jacobian (and Hessian) of muscle forces and reactions with respect to plan keys and "
         "model parameters")
 
 
 def configure(p: argparse.ArgumentParser) -> None:
-    p.add_argument("model", nargs="?", default="default",
-                   help="model file or bundled name (default: the bundled default model)")
+    add_model_argument(p)
     p.add_argument("--criterion", "-c", default="spring",
                    help="registered criterion (see `invstat criteria`); default: spring")
     p.add_argument("--params", "-p", default=None, metavar="KEY,KEY",

@@ -5,15 +5,14 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..cli import add_option_argument, add_plan_argument, parse_assignments
+from ..cli import add_model_argument, add_option_argument, add_plan_argument, parse_assignments
 
 HELP = ("picture of the model: segments, muscle lines coloured and scaled by force, supports and "
         "bite force in lateral, frontal and top views (pre/post-op overlay with --plan)")
 
 
 def configure(p: argparse.ArgumentParser) -> None:
-    p.add_argument("model", nargs="?", default="default",
-                   help="model file or bundled name (default: the bundled default model)")
+    add_model_argument(p)
     p.add_argument("--criterion", "-c", default="spring",
                    help="criterion for the muscle forces (see `invstat criteria`); default: "
                         "spring")

@@ -6,14 +6,19 @@ import argparse
 import json
 import sys
 
-from ..cli import EXIT_CODES, add_option_argument, add_plan_argument, parse_assignments
+from ..cli import (
+    EXIT_CODES,
+    add_model_argument,
+    add_option_argument,
+    add_plan_argument,
+    parse_assignments,
+)
 
 HELP = "muscle forces and joint reactions that balance the model's loads under a criterion"
 
 
 def configure(p: argparse.ArgumentParser) -> None:
-    p.add_argument("model", nargs="?", default="default",
-                   help="model file or bundled name (default: the bundled default model)")
+    add_model_argument(p)
     p.add_argument("--criterion", "-c", default="spring",
                    help="registered criterion (see `invstat criteria`); default: spring")
     add_plan_argument(p)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from ..cli import add_option_argument, parse_assignments
+from ..cli import add_model_argument, add_option_argument, parse_assignments
 
 HELP = "the paper's BSSO study: one-at-a-time displacements (Table 3) and superposition"
 
@@ -13,8 +13,7 @@ HELP = "the paper's BSSO study: one-at-a-time displacements (Table 3) and superp
 def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("study", choices=["bsso"], help="which study (bsso: the paper's 80 single "
                    "displacements, 10 + N combinations)")
-    p.add_argument("model", nargs="?", default="default",
-                   help="model file or bundled name (default: the bundled default model)")
+    add_model_argument(p)
     p.add_argument("--criterion", "-c", default="spring",
                    help="registered criterion, or 'all' for every registered criterion "
                         "(the criterion comparison); default: spring")
