@@ -7,12 +7,13 @@ The verbs::
     res.muscle_forces, res.support_reactions, res.residual
 
 Data flows one way: model file -> :class:`Model` -> (plan) -> symbolic statics
-(:class:`~invstat.statics.Equilibrium`) -> criterion -> backend -> :class:`Result`.
+(:class:`~invstat.statics.Equilibrium`) -> criterion -> compiled problem
+(:func:`~invstat.problem.compile_problem`) -> backend -> :class:`Result`.
 """
 
 from __future__ import annotations
 
-from invstat import aliases, tolerances, validation
+from invstat import aliases, status, tolerances, validation
 from invstat.api import solve
 from invstat.batch.batch import jacobian_batch, solve_batch
 from invstat.condylar import CondylarLoad, CondylarLoadJacobian, CondylarLoads
@@ -30,6 +31,8 @@ from invstat.errors import (
     UnknownCriterionError,
 )
 from invstat.model.model import Model, load_model, model_from_dict, model_from_toml
+from invstat.problem.compile import compile_problem
+from invstat.problem.compiled import CompiledProblem
 from invstat.problem.criterion import (
     Criterion,
     Option,
@@ -38,16 +41,18 @@ from invstat.problem.criterion import (
     is_positive_int,
     is_positive_number,
 )
-from invstat.problem.formulation import COMMON_OPTIONS, Builder, Formulation, OptimisationCriterion
+from invstat.problem.formulation import COMMON_OPTIONS, Builder, Formulation
+from invstat.problem.optimisation import OptimisationCriterion
 from invstat.problem.registry import (
     available_criteria,
     get_criterion,
     make_criterion,
     register_criterion,
 )
-from invstat.result import STATUSES, Result, force_limit_warnings, result_from_forces
+from invstat.problem.results import result_from_forces
+from invstat.result import STATUSES, Result, TieBreak, force_limit_warnings
 from invstat.statics.equilibrium import Equilibrium, equilibrium
-from invstat.statics.plan import PLAN_KEYS, PLAN_UNITS, validate_plan
+from invstat.statics.plan import PLAN_KEYS, PLAN_UNITS, supported_plan_keys, validate_plan
 from invstat.studies.calibrate import calibrate
 from invstat.studies.compare import Comparison, compare
 from invstat.studies.uncertainty import Uncertainty, uncertainty
@@ -76,6 +81,7 @@ __all__ = [
     "Boolean",
     "Builder",
     "Comparison",
+    "CompiledProblem",
     "CondylarLoad",
     "CondylarLoadJacobian",
     "CondylarLoads",
@@ -103,11 +109,13 @@ __all__ = [
     "Sensitivity",
     "SolverError",
     "StrOptions",
+    "TieBreak",
     "Uncertainty",
     "UnknownCriterionError",
     "available_criteria",
     "calibrate",
     "compare",
+    "compile_problem",
     "equilibrium",
     "force_limit_warnings",
     "get_criterion",
@@ -125,7 +133,9 @@ __all__ = [
     "sensitivity",
     "solve",
     "solve_batch",
+    "status",
     "superposition_table",
+    "supported_plan_keys",
     "tolerances",
     "uncertainty",
     "validate_plan",

@@ -6,7 +6,9 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
+import invstat.statics.checks as checks
 from invstat.model.model import Model, load_model
+from invstat.problem.compile import compile_problem
 from invstat.problem.criterion import Criterion
 from invstat.problem.registry import criterion_with_options
 from invstat.result import Result
@@ -57,5 +59,5 @@ def solve(model: str | Path | Model, criterion: str | Criterion = "spring", *,
     crit = criterion_with_options(criterion, options)
     eq = equilibrium(m)
     p = eq.parameter_vector(plan, params)
-    eq.check_mechanism(p)
-    return crit.solve(eq, p)
+    checks.check(eq, p)
+    return compile_problem(crit, eq).solve(p)

@@ -38,7 +38,7 @@ LAZY_ALLOWED = ("clarabel", "cvxpy", "trimesh", "manifold3d", "rtree", "matplotl
 LAYERS = {
     "invstat.errors": 0, "invstat.tolerances": 0, "invstat.io": 0, "invstat.result": 0,
     "invstat.condylar": 0, "invstat.arrays": 0,
-    "invstat.validation": 0,
+    "invstat.validation": 0, "invstat.status": 0,
     "invstat.model": 1,
     "invstat.statics": 2,
     "invstat.problem": 3,
@@ -64,60 +64,8 @@ LAYER_EXCEPTIONS: dict[tuple[str, str], str] = {
 #: Known violations, each ``(kind, module, detail)`` with the reason it is still there. Only
 #: the folders being rewritten in this round may appear here; the list is emptied as they are.
 KNOWN: dict[tuple[str, str, str], str] = {
-    # -- problem/: formulation <-> optimise <-> backends are being merged into one compiled
-    #    problem; until then they import each other inside functions
-    ("private", "invstat.problem.optimise", "invstat.problem.formulation._cache_for"):
-        "the per-equilibrium cache moves into the compiled problem",
-    ("function", "invstat.problem.formulation", "invstat.problem.backends"):
-        "backend_for() moves into the compiled problem",
-    ("function", "invstat.problem.formulation", "invstat.problem.optimise"):
-        "solve() moves into the compiled problem (formulation <-> optimise cycle)",
-    ("function", "invstat.problem.optimise", "invstat.problem.formulation"):
-        "formulation <-> optimise cycle, removed with the compiled problem",
-    ("function", "invstat.problem.optimise", "invstat.problem.backends"):
-        "get_backend() calls move into the compiled problem",
-    # -- batch/: split into files; its reach into the problem layer goes through the public
-    #    compiled problem
-    ("private", "invstat.batch.batch", "invstat.problem.optimise._functions"):
-        "batch uses the compiled problem's public methods instead",
-    ("private", "invstat.batch.batch", "invstat.problem.optimise._face"):
-        "batch uses the compiled problem's public methods instead",
-    ("private", "invstat.batch.batch", "invstat.problem.optimise._polish"):
-        "batch uses the compiled problem's public methods instead",
-    ("private", "invstat.batch.batch", "invstat.problem.optimise._maybe_nonunique"):
-        "batch uses the compiled problem's public methods instead",
-    ("private", "invstat.batch.batch", "invstat.problem.formulation._cache_for"):
-        "batch uses the compiled problem's cache",
-    ("function", "invstat.batch.batch", "invstat.derivatives.sensitivity"):
-        "jacobian_batch differentiates through the compiled problem",
-    ("function", "invstat.batch.batch", "invstat.problem.optimise"):
-        "batch uses the compiled problem",
-    ("function", "invstat.batch.batch", "invstat.problem.backends"):
-        "batch uses the compiled problem",
-    ("function", "invstat.batch.batch", "invstat.problem.formulation"):
-        "batch uses the compiled problem",
-    ("function", "invstat.batch.batch", "invstat.model.model"):
-        "the Dask job setup moves to batch/ with a top-level import",
-    ("function", "invstat.batch.batch", "invstat.statics.plan"):
-        "_default_wrt becomes supported_plan_keys(model) in statics/",
-    ("function", "invstat.batch.batch", "casadi"): "batch split into files",
-    ("function", "invstat.batch.batch", "atexit"): "batch split into files",
-    ("function", "invstat.batch.batch", "tempfile"): "batch split into files",
-    ("function", "invstat.batch.batch", "gc"): "batch split into files",
-    ("function", "invstat.batch.batch", "collections"): "batch split into files",
-    # -- derivatives/: the sensitivities use the backend's duals from the compiled problem
-    ("private", "invstat.derivatives.optimisation", "invstat.problem.backends._extend_nlp_rows"):
-        "the NLP rows come from the compiled problem",
-    ("function", "invstat.derivatives.optimisation", "invstat.problem.formulation"):
-        "derivatives use the compiled problem",
-    ("function", "invstat.derivatives.optimisation", "invstat.problem.backends"):
-        "derivatives use the compiled problem",
-    ("function", "invstat.derivatives.sensitivity", "invstat.derivatives.optimisation"):
-        "the criterion hooks on the base class replace the provider table",
-    ("function", "invstat.derivatives.sensitivity", "invstat.api"):
-        "superposition_table solves through the compiled problem",
-    ("function", "invstat.derivatives.sensitivity", "invstat.io"):
-        "the heatmap writer moves to output/",
+    # emptied by the one-path refactor (issue 11): problem/, batch/ and derivatives/ go
+    # through the compiled problem's public methods, with no import inside a function
 }
 
 
@@ -352,9 +300,7 @@ def _cycles(edges: dict[str, set[str]]) -> list[list[str]]:
 
 
 #: Import cycles that exist only through function-level imports listed in KNOWN.
-KNOWN_CYCLES = [
-    ["invstat.problem.formulation", "invstat.problem.optimise"],
-]
+KNOWN_CYCLES: list[list[str]] = []
 
 
 # -- tests ------------------------------------------------------------------------------------
@@ -446,8 +392,8 @@ def test_plugins_use_only_the_public_package():
     ("from invstat.problem.optimise import _face\n", "private", "invstat.problem.optimise._face"),
     ("from invstat import tolerances as tol\nx = tol._HIDDEN\n", "private",
      "invstat.tolerances._HIDDEN"),
-    ("import invstat.problem.optimise\nx = invstat.problem.optimise._polish\n", "private",
-     "invstat.problem.optimise._polish"),
+    ("import invstat.problem.kkt\nx = invstat.problem.kkt._polish\n", "private",
+     "invstat.problem.kkt._polish"),
     ("def f():\n    import json\n", "function", "json"),
     ("def f():\n    from invstat.api import solve\n", "function", "invstat.api"),
 ])

@@ -9,9 +9,9 @@ import pytest
 from problems import lever_model
 
 import invstat
-from invstat.batch import batch
 from invstat.batch.batch import iter_batches, jacobian_batch, solve_batch
 from invstat.errors import InvstatWarning, OptionError, PlanError
+from invstat.problem import jit
 
 RTOL = 1e-10
 
@@ -82,7 +82,7 @@ def test_chunks_do_not_change_results(model):
 
 
 def test_jit_equals_virtual_machine(model):
-    if batch.find_compiler() is None:
+    if jit.find_compiler() is None:
         pytest.skip("no C compiler: the fallback test covers this machine")
     plans = _plans(np.random.default_rng(3), n=40)
     vm, dvm = solve_batch(model, "spring", plans, jit=False, diagnostics=True)
@@ -95,7 +95,7 @@ def test_jit_equals_virtual_machine(model):
 
 
 def test_jit_fallback_without_compiler(model, monkeypatch):
-    monkeypatch.setattr(batch, "find_compiler", lambda: None)
+    monkeypatch.setattr(jit, "find_compiler", lambda: None)
     plans = pd.DataFrame({"dtr": [0.0, 4.0], "pitch_left": [1.0, -2.0]})
     with pytest.warns(InvstatWarning, match="no C compiler"):
         f, d = solve_batch(model, "spring", plans, jit=True, diagnostics=True)
@@ -104,7 +104,7 @@ def test_jit_fallback_without_compiler(model, monkeypatch):
     for i, r in enumerate(ref):
         np.testing.assert_allclose(f.iloc[i].to_numpy(), r.x, rtol=RTOL, atol=0)
     # a compiler that fails also falls back, with the compiler's complaint in the warning
-    monkeypatch.setattr(batch, "find_compiler", lambda: "false")
+    monkeypatch.setattr(jit, "find_compiler", lambda: "false")
     with pytest.warns(InvstatWarning, match="JIT compilation"):  # new base: not cached
         f2, d2 = solve_batch(model, "spring", plans, plan={"drot": 1.5}, jit=True,
                              diagnostics=True)
@@ -228,8 +228,7 @@ def test_optimisation_batch_reports_infeasible_cases(model):
 def test_map_blocks_with_padded_tail(model, monkeypatch):
     plans = _plans(np.random.default_rng(12), n=23)
     whole = jacobian_batch(model, "spring", plans, wrt=["dtr", "yaw_left"], diagnostics=True)
-    monkeypatch.setattr(batch, "MAP_BLOCK", 5)  # 4 full blocks and a padded tail of 3
-    batch._COMPILED.clear()
+    monkeypatch.setattr(jit, "MAP_BLOCK", 5)  # 4 full blocks and a padded tail of 3
     blocks = jacobian_batch(model, "spring", plans, wrt=["dtr", "yaw_left"], diagnostics=True)
     for a, b in zip(whole[:2], blocks[:2], strict=True):
         np.testing.assert_array_equal(a.to_numpy(), b.to_numpy())
@@ -237,16 +236,26 @@ def test_map_blocks_with_padded_tail(model, monkeypatch):
 
 
 @pytest.mark.parametrize("name", ["min_force_squared", "min_stress_cubed"])
-def test_optimisation_jacobian_batch_equals_sensitivity(model, name):
+def test_optimisation_jacobian_batch_against_central_differences(model, name):
+    """jacobian_batch of a Clarabel and an Ipopt criterion against central differences of
+    batch re-solves (step 1e-2 mm / deg / N; truncation ~1e-5 N per unit, the re-solves
+    accurate to ~1e-10 relative: the tolerance of tests/test_sensitivity_criteria.py)."""
     plans = _plans(np.random.default_rng(13), n=3, keys=("dtr", "drot"))
-    wrt = ["dtr", "pitch_left", "loads.bite_right_first_molar.magnitude"]
+    bite = "loads.bite_right_first_molar.magnitude"
+    wrt = ["dtr", "pitch_left", bite]
     forces, jac = jacobian_batch(model, name, plans, wrt=wrt)
     J = jac.to_numpy().reshape(len(plans), len(model.muscles), len(wrt))
-    for i in range(len(plans)):
-        s = invstat.sensitivity(model, name, plan=dict(plans.iloc[i]), params=wrt)
-        np.testing.assert_allclose(J[i], s.jacobian, rtol=RTOL, atol=1e-9)
-        np.testing.assert_allclose(forces.iloc[i].to_numpy(), s.forces, rtol=1e-9,
-                                   atol=1e-9 * np.max(s.forces))
+    h = 1e-2
+    base = pd.DataFrame({"dtr": plans["dtr"], "drot": plans["drot"], "pitch_left": 0.0,
+                         bite: model.parameters()[bite]})
+    shifted = [base.assign(**{w: base[w] + sign * h}) for w in wrt for sign in (1.0, -1.0)]
+    F = solve_batch(model, name, pd.concat(shifted, ignore_index=True)).to_numpy()
+    F = F.reshape(len(wrt), 2, len(plans), len(model.muscles))
+    fd = ((F[:, 0] - F[:, 1]) / (2 * h)).transpose(1, 2, 0)  # (case, muscle, wrt)
+    assert np.isfinite(J).all()
+    np.testing.assert_array_less(np.abs(J - fd), 2e-5 * (1.0 + np.abs(fd)))
+    np.testing.assert_allclose(forces.to_numpy(), solve_batch(model, name, plans).to_numpy(),
+                               rtol=RTOL, atol=RTOL * forces.to_numpy().max())
 
 
 TIE_BREAK = ["min_force", "min_max_activation", "min_joint_reaction"]
@@ -255,10 +264,12 @@ TIE_BREAK = ["min_force", "min_max_activation", "min_joint_reaction"]
 @pytest.mark.parametrize("name", TIE_BREAK)
 def test_batch_nonunique_flag_equals_solve(model, name):
     """The per-case ``nonunique`` column equals invstat.solve's flag. min_force: non-unique
-    at the nominal plan (force ranges ~750 N), unique at most plans, and at cases 7 and 8
-    non-unique with ranges of only a few times the threshold (a thin optimal set: the
-    superficial masseters are nearly parallel), so both values and near-threshold cases
-    occur."""
+    at the nominal plan (force ranges ~750 N), unique at the other plans, and at cases 7 and 8
+    unique but nearly tied (the superficial masseters are nearly parallel: the idle one's
+    tension multiplier is only a few times tolerances.DEGENERATE_RTOL, so strict
+    complementarity proves the optimum unique without a tie-break stage; a face relaxed by
+    tolerances.FACE_RTOL would have made these thin ranges look non-unique), so both values
+    and near-threshold cases occur."""
     if name not in invstat.available_criteria():
         pytest.skip(f"{name} not registered on this branch")
     rng = np.random.default_rng(7)
@@ -269,10 +280,16 @@ def test_batch_nonunique_flag_equals_solve(model, name):
     rows = _one_at_a_time(model, plans, name)
     assert diag.table["nonunique"].tolist() == [r.nonunique for r in rows]
     if name == "min_force":
-        assert np.flatnonzero(diag.table["nonunique"]).tolist() == [0, 7, 8]
-        ratio = [max(b - a for a, b in r.info["force_ranges"].values())
-                 / (invstat.tolerances.NONUNIQUE_RTOL * max(np.max(r.x), 1.0)) for r in rows]
-        assert ratio[0] > 1e6 and all(1.0 < ratio[i] < 100.0 for i in (7, 8)), ratio
+        assert np.flatnonzero(diag.table["nonunique"]).tolist() == [0]
+        ratio = (max(b - a for a, b in rows[0].tie_break.force_ranges.values())
+                 / (invstat.tolerances.NONUNIQUE_RTOL * max(np.max(rows[0].x), 1.0)))
+        assert ratio > 1e6
+        for i in (7, 8):
+            # the two superficial masseters (0, 6): the idle one's multiplier share (|J| = 1,
+            # gradient scale 1) is a few times the degeneracy threshold
+            idle = float(rows[i].multipliers["tension"][[0, 6]].max())
+            assert 1.0 < idle / invstat.tolerances.DEGENERATE_RTOL < 100.0, (i, idle)
+            assert rows[i].tie_break is None and not rows[i].nonunique
     for i, r in enumerate(rows):
         np.testing.assert_allclose(forces.iloc[i].to_numpy(), r.x, rtol=RTOL,
                                    atol=RTOL * np.max(np.abs(r.x)))

@@ -211,7 +211,7 @@ def test_how_a_criterion_splits_the_reactions(default, crit, opts, split):
     if res.info.get("reactions_eliminated", True):
         got = "minimum_norm"
     else:
-        x = np.array(list(res.info["variables"].values()))
+        x = res.decision_vector
         got = split_of_solution(eq, c.formulate(eq), x, p)
     assert got == split
     loads = condylar_loads(eq, p, res.reactions, split=got)

@@ -12,13 +12,15 @@ import textwrap
 import pandas as pd
 import pytest
 
-from invstat.batch.batch import _client_for, max_local_workers
+from invstat.batch.dask import client_for as _client_for
+from invstat.batch.dask import max_local_workers
 from invstat.errors import OptionError
 
 SCRIPT = textwrap.dedent("""
     import json, sys, urllib.error, urllib.request
     import psutil
-    from invstat.batch.batch import _client_for, _close_owned
+    from invstat.batch.dask import client_for as _client_for
+    from invstat.batch.dask import close_owned as _close_owned
 
     if __name__ == "__main__":
         client, owned = _client_for("local:1")

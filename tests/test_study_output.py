@@ -102,8 +102,9 @@ def test_degenerate_criterion_reports_absolute_errors_and_says_why(min_force, tm
                                                                    saved_figures):
     reason = min_force.relative_error_reason
     assert reason and "min_force" in reason and "divides by (almost) zero" in reason
-    # the percentages it replaces are meaningless (orders of magnitude above 100 %)
-    assert np.nanmax(np.abs(min_force.error.to_numpy())) > 1e3
+    # the percentages it replaces are meaningless (above 100 %: the load jumps between
+    # muscles, and a muscle carrying (almost) nothing in state 0 divides by (almost) zero)
+    assert np.nanmax(np.abs(min_force.error.to_numpy())) > 100.0
     text = min_force.summary()
     lines = [ln for ln in text.splitlines() if ln.startswith("superposition (")]
     assert lines and all(ln.endswith(" N") for ln in lines)

@@ -46,6 +46,7 @@ from collections.abc import Iterable, Iterator, Sequence
 from invstat import __version__
 from invstat.errors import InvstatError, InvstatWarning, OptionError, PlanError
 from invstat.io import written_files
+from invstat.status import EXIT_CODES
 from invstat.text import printable
 
 __all__ = ["EXIT_CODES", "add_model_argument", "add_option_argument", "add_param_argument",
@@ -70,10 +71,6 @@ COMMANDS = {
     "personalise": "personalise",
     "uncertainty": "uncertainty",
 }
-
-#: Result status -> exit code.
-EXIT_CODES = {"optimal": 0, "optimal_inaccurate": 6, "infeasible": 4, "iteration_limit": 5,
-              "solver_error": 5}
 
 
 #: Longest command-line value read as a TOML literal (characters).

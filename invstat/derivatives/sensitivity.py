@@ -18,10 +18,13 @@ How the derivatives are obtained depends on the criterion:
 * a criterion with a closed form (``Criterion.forces_expression(eq)`` returns an SX of ``eq.p``,
   e.g. ``spring``: ``F = C G^T (G C G^T)^-1 h``) is differentiated symbolically with
   ``casadi.jacobian`` / ``casadi.hessian``; no singular KKT system is ever formed;
-* optimisation criteria (:mod:`invstat.formulation`) by implicit differentiation of their KKT
-  conditions on the active set, or through ``casadi.nlpsol`` for Ipopt
-  (:mod:`invstat.sensitivity_opt`), with one-sided derivatives at degenerate points (see
-  :data:`METHODS`); a criterion that offers neither raises :class:`~invstat.errors.OptionError`.
+* a criterion that overrides ``Criterion.jacobian`` by that hook;
+* optimisation criteria by implicit differentiation of their KKT conditions on the active set
+  of the compiled problem's solution (:mod:`invstat.derivatives.optimisation`), with one-sided
+  derivatives at degenerate points (see :data:`METHODS`);
+
+the same decision as :func:`invstat.jacobian_batch` (:mod:`invstat.derivatives.dispatch`); a
+criterion that offers none raises :class:`~invstat.errors.OptionError`.
 
 The result is a linearisation at one point; :meth:`Sensitivity.predict` turns it into the linear
 (Jacobian) or quadratic (Hessian) estimate of the forces after a parameter change, and
@@ -32,24 +35,27 @@ and with full re-solves.
 from __future__ import annotations
 
 import dataclasses
-from collections import OrderedDict
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
 from typing import Any
 
-import casadi as ca
 import numpy as np
 
+import invstat.statics.checks as checks
+from invstat.api import solve
 from invstat.condylar import CondylarLoadJacobian, condylar_load_jacobian
+from invstat.derivatives.dispatch import differentiate
 from invstat.errors import OptionError, PlanError
+from invstat.io import write_with
 from invstat.model.model import Model, load_model
 from invstat.model.parameters import parameter_unit as model_parameter_unit
+from invstat.problem.compile import compile_problem
 from invstat.problem.criterion import Criterion
 from invstat.problem.registry import criterion_with_options
-from invstat.statics.equilibrium import Equilibrium, equilibrium
-from invstat.statics.plan import PLAN_KEYS, PLAN_UNITS
+from invstat.statics.equilibrium import equilibrium
+from invstat.statics.plan import PLAN_KEYS, PLAN_UNITS, supported_plan_keys
 
 __all__ = ["METHODS", "Sensitivity", "parameter_unit", "sensitivity", "superposition_table"]
 
@@ -60,9 +66,7 @@ METHODS = {
                       "solution (conic criteria, or reactions kept as variables)",
     "kkt_tie_break": "implicit differentiation of the tie-break stage (minimum |F| over the "
                      "optimal set) of a non-unique optimum, on its active set",
-    "nlpsol_parametric": "parametric sensitivity of the casadi nlpsol (Ipopt) solution, "
-                         "reactions eliminated, clip_inactive_lam=True (checked against the "
-                         "KKT derivative)",
+    "criterion_jacobian": "the criterion's own jacobian() (reactions: minimum norm)",
 }
 
 
@@ -239,7 +243,7 @@ class Sensitivity:
         out[:, ~ok_p] = np.nan
         return pd.DataFrame(out, index=J.index, columns=J.columns)
 
-    def _delta(self, delta) -> np.ndarray:
+    def _delta(self, delta: Mapping[str, float] | Sequence[float] | np.ndarray) -> np.ndarray:
         """Parameter changes as a (q,) vector or a (k, q) matrix (one row per case)."""
         if isinstance(delta, Mapping):
             unknown = sorted(set(delta) - set(self.params))
@@ -248,12 +252,13 @@ class Sensitivity:
                                 f"sensitivity was computed for {', '.join(self.params)} only")
             return np.array([float(delta.get(k, 0.0)) for k in self.params])
         if hasattr(delta, "columns"):  # a DataFrame: one case per row, parameters as columns
-            unknown = sorted(set(map(str, delta.columns)) - set(self.params))
+            frame: Any = delta
+            unknown = sorted(set(map(str, frame.columns)) - set(self.params))
             if unknown:
                 raise PlanError(f"cannot predict a change of {', '.join(unknown)}: the "
                                 f"sensitivity was computed for {', '.join(self.params)} only")
-            return np.column_stack([delta[k].to_numpy(float) if k in delta.columns
-                                    else np.zeros(len(delta)) for k in self.params])
+            return np.column_stack([frame[k].to_numpy(float) if k in frame.columns
+                                    else np.zeros(len(frame)) for k in self.params])
         d = np.asarray(delta, float)
         if d.ndim == 2 and d.shape[1] == len(self.params):
             return d
@@ -339,10 +344,10 @@ class Sensitivity:
         }
         if self.condylar_load_jacobian is not None:
             out["condylar_load_jacobian"] = self.condylar_load_jacobian.to_dict()
-        if self.jacobian_plus is not None:
+        if self.jacobian_plus is not None and self.jacobian_minus is not None:
+            Jp, Jm = self.jacobian_plus, self.jacobian_minus
             out["one_sided_jacobian"] = {
-                m: {p: {"plus": num(self.jacobian_plus[i, j]),
-                        "minus": num(self.jacobian_minus[i, j])}
+                m: {p: {"plus": num(Jp[i, j]), "minus": num(Jm[i, j])}
                     for j, p in enumerate(self.params)}
                 for i, m in enumerate(self.muscle_names) if self.one_sided[i]}
         if self.hessian_diagonal is not None:
@@ -377,8 +382,6 @@ class Sensitivity:
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
-        from invstat.io import write_with
-
         J = np.array(self.jacobian, float)
         if relative:
             with np.errstate(divide="ignore", invalid="ignore"):
@@ -405,87 +408,6 @@ class Sensitivity:
             return write_with(path, lambda tmp: fig.savefig(tmp, dpi=120, format="png"))
         finally:
             plt.close(fig)
-
-
-# -- symbolic machinery --------------------------------------------------------------------
-_FUNCS: OrderedDict[tuple, tuple[Equilibrium, list[str], ca.Function]] = OrderedDict()
-_FUNCS_SIZE = 64
-
-
-def _reaction_expression(eq: Equilibrium, F):
-    """Support reaction force components (SX of eq.p), ``SUPPORT.x|y|z`` order."""
-    return eq.support_vector_expression(eq.reactions(F))
-
-
-def _closed_form_function(eq: Equilibrium, crit: Criterion, idx: tuple[int, ...],
-                          hessian: bool | str) -> tuple[list[str], ca.Function]:
-    key = (id(eq), crit.name, repr(sorted(crit.params.items(), key=str)), idx, hessian)
-    hit = _FUNCS.get(key)
-    if hit is not None and hit[0] is eq:
-        _FUNCS.move_to_end(key)
-        return hit[1], hit[2]
-    F = crit.forces_expression(eq)
-    rnames, R = _reaction_expression(eq, F)
-    x = ca.vertcat(*[eq.p[i] for i in idx])
-    JF = ca.jacobian(F, x)
-    JR = ca.jacobian(R, x)
-    outs = [F, JF, R, JR]
-    if hessian == "diagonal":  # d2/dx_j2 only: about a tenth of the full Hessian's work
-        outs += [ca.horzcat(*[ca.jacobian(J[:, j], x[j]) for j in range(len(idx))])
-                 for J in (JF, JR)]
-    elif hessian:
-        outs += [ca.jacobian(ca.vec(JF), x), ca.jacobian(ca.vec(JR), x)]
-    fun = ca.Function("sensitivity", [eq.p], outs)
-    _FUNCS[key] = (eq, rnames, fun)
-    while len(_FUNCS) > _FUNCS_SIZE:
-        _FUNCS.popitem(last=False)
-    return rnames, fun
-
-
-def _unvec_hessian(Hvec: np.ndarray, rows: int, q: int) -> np.ndarray:
-    # jacobian(vec(J), x): row (j * rows + i) is d(J[i, j])/dx (vec is column-major)
-    return np.asarray(Hvec, float).reshape(q, rows, q).transpose(1, 0, 2)
-
-
-def _closed_form(eq, crit, p, idx, hessian):
-    rnames, fun = _closed_form_function(eq, crit, tuple(idx), hessian)
-    out = [np.asarray(v, float) for v in fun(p)]
-    n, q = eq.n_muscles, len(idx)
-    nr = len(rnames)
-    res = {
-        "forces": out[0].ravel(), "jacobian": out[1].reshape(n, q),
-        "reactions": out[2].ravel(), "reaction_jacobian": out[3].reshape(nr, q),
-        "reaction_names": rnames, "method": "closed_form",
-    }
-    if hessian == "diagonal":
-        res["hessian_diagonal"] = out[4].reshape(n, q)
-        res["reaction_hessian_diagonal"] = out[5].reshape(nr, q)
-    elif hessian:
-        res["hessian"] = _unvec_hessian(out[4], n, q)
-        res["reaction_hessian"] = _unvec_hessian(out[5], nr, q)
-    return res
-
-
-#: Criterion-specific derivative providers: name -> callable(eq, crit, p, idx, hessian) -> dict.
-_PROVIDERS: dict[str, Any] = {}
-
-
-def _differentiate(eq, crit, p, idx, hessian):
-    if crit.forces_expression(eq) is not None:
-        return _closed_form(eq, crit, p, idx, hessian)
-    if "optimisation" not in _PROVIDERS:
-        from invstat.derivatives.optimisation import optimisation_derivatives
-
-        _PROVIDERS["optimisation"] = optimisation_derivatives
-    for provider in _PROVIDERS.values():
-        res = provider(eq, crit, p, idx, hessian)
-        if res is not None:
-            return res
-    raise OptionError(
-        f"criterion {crit.name!r} with options {dict(crit.params)} offers no exact derivative "
-        "(no closed-form forces_expression and no differentiable formulation); choose a "
-        "criterion listed by `invstat criteria` with a closed form (e.g. spring) or an "
-        "optimisation criterion")
 
 
 def sensitivity(model: str | Path | Model, criterion: str | Criterion = "spring", *,
@@ -539,7 +461,7 @@ def sensitivity(model: str | Path | Model, criterion: str | Criterion = "spring"
     crit = criterion_with_options(criterion, options)
     eq = equilibrium(m)
     if params is None:
-        params = [k for k in PLAN_KEYS if _plan_key_ok(eq, k)]
+        params = list(supported_plan_keys(m))
     params = list(params)
     if isinstance(params, str) or not params:
         raise PlanError("params must be a non-empty list of parameter names, e.g. "
@@ -550,11 +472,11 @@ def sensitivity(model: str | Path | Model, criterion: str | Criterion = "spring"
         raise PlanError(f"parameter(s) named more than once: {', '.join(dup)}")
     idx = eq.validate_params(params)
     p = eq.parameter_vector(plan, values)
-    eq.check_mechanism(p)
+    checks.check(eq, p)
     if hessian not in (True, False, "diagonal"):
         raise OptionError(f"hessian must be true, false or 'diagonal', got {hessian!r}")
-    d = _differentiate(eq, crit, p, idx, hessian)
-    if hessian == "diagonal" and "hessian" in d:  # a provider without a diagonal-only path
+    d = differentiate(compile_problem(crit, eq), p, idx, hessian)
+    if hessian == "diagonal" and "hessian" in d:  # a path without a diagonal-only version
         for full, diag in (("hessian", "hessian_diagonal"),
                            ("reaction_hessian", "reaction_hessian_diagonal")):
             d[diag] = np.einsum("ijj->ij", d.pop(full))
@@ -571,14 +493,6 @@ def sensitivity(model: str | Path | Model, criterion: str | Criterion = "spring"
         muscle_names=tuple(m.muscles), warnings=tuple(warnings), **d)
     loads = eq.condylar_loads(p, np.asarray(s.reactions, float).reshape(-1, 3), split=split)
     return dataclasses.replace(s, condylar_load_jacobian=condylar_load_jacobian(s, loads))
-
-
-def _plan_key_ok(eq: Equilibrium, key: str) -> bool:
-    try:
-        eq.validate_params([key])
-    except PlanError:
-        return False
-    return True
 
 
 # -- what the derivatives predict ----------------------------------------------------------
@@ -622,16 +536,14 @@ def superposition_table(model: str | Path | Model, criterion: str | Criterion = 
     """
     import pandas as pd
 
-    from invstat.api import solve
-
     m = load_model(model)
     crit = criterion_with_options(criterion, options)
     if hasattr(plans, "iterrows"):  # a DataFrame of plans (one row per case)
-        frame = plans
+        frame: Any = plans
         import pandas.api.types as ptypes
 
         if labels is None and not ptypes.is_numeric_dtype(frame.index):
-            labels = [str(i) for i in frame.index]
+            labels = [str(i) for i in list(frame.index)]
         plans = [{k: float(v) for k, v in row.items() if k in PLAN_KEYS}
                  for _, row in frame.iterrows()]
     plans = [dict(pl) for pl in plans]
@@ -657,6 +569,7 @@ def superposition_table(model: str | Path | Model, criterion: str | Criterion = 
         lin = sens.predict(d, order=1).to_numpy() - sens.forces
         quad = sens.predict(d, order=2).to_numpy() - sens.forces
         H = sens.hessian
+        assert H is not None  # asked for above
         off = np.einsum("ijk,j,k->i", H, d, d) - np.einsum("ijj,j,j->i", H, d, d)
         for i, name in enumerate(m.muscles):
             rows.append({"plan": label, "muscle": name, **{k: float(pl.get(k, 0.0))

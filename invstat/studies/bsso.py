@@ -44,7 +44,13 @@ from invstat.io import output_folder, write_text_atomic, write_with
 from invstat.model.model import Model, load_model
 from invstat.output.figures import plot_comparison, plot_superposition, plot_sweep
 from invstat.problem import registry
-from invstat.statics.plan import PLAN_KEYS, PLAN_SEGMENTS, validate_plan
+from invstat.statics.plan import (
+    PLAN_KEYS,
+    supported_plan_keys,
+    unsupported_plan_keys,
+    validate_plan,
+)
+from invstat.status import SOLVED, has_solution
 from invstat.studies.uncertainty import MIN_SAMPLES, Z975, resolve_inputs, sample_inputs
 from invstat.text import for_figure, printable
 
@@ -111,16 +117,8 @@ def sweep_keys(model: Model) -> tuple[list[str], dict[str, str]]:
     keys : list of str
     skipped : dict of str to str
     """
-    keys, skipped = [], {}
-    for key in PLAN_KEYS:
-        seg = PLAN_SEGMENTS[key]
-        if seg not in model.segments:
-            skipped[key] = f"the model has no segment {seg!r}"
-        elif key != "dtr" and model.segments[seg].pivot is None:
-            skipped[key] = f"segment {seg!r} has no pivot"
-        else:
-            keys.append(key)
-    return keys, skipped
+    return (list(supported_plan_keys(model)),
+            {k: why.reason for k, why in unsupported_plan_keys(model).items()})
 
 
 def _plan_frame(rows: Sequence[Mapping[str, float]], index) -> pd.DataFrame:
@@ -319,7 +317,7 @@ def _solve_plans(model: Model, criterion, plans: pd.DataFrame, *,
     Q = np.stack([loads.xs(q, axis=1, level="field").to_numpy(dtype=float)
                   for q in QUANTITIES], axis=-1)
     status = diag.table["status"].to_numpy()
-    bad = ~np.isin(status, ("optimal", "optimal_inaccurate"))
+    bad = ~np.isin(status, list(SOLVED))
     out[bad] = np.nan
     Q[bad] = np.nan
     if notes is not None:
@@ -969,7 +967,7 @@ def run_bsso(model: str | Path | Model = "default", criterion="spring", *,
     # state 0 first, outside the loop: a criterion that cannot run raises here, clearly
     params = {k: float(v) for k, v in (params or {}).items()}
     ref = solve(m, criterion, options=options, params=params)
-    if ref.status not in ("optimal", "optimal_inaccurate"):
+    if not has_solution(ref.status):
         raise InvstatError(f"criterion {_criterion_name(criterion)!r}: the preoperative state "
                            f"did not solve ({ref.status}): {ref.message}")
     notes = _Notes()
@@ -1124,7 +1122,7 @@ def table3_uncertainty(model: Model, criterion, cases: pd.DataFrame, forces: np.
         Fs, diag = solve_batch(model, criterion, allp, options=options, params=params,
                                diagnostics=True)
         Fa = Fs.to_numpy(dtype=float, copy=True)
-        Fa[~np.isin(diag.table["status"].to_numpy(), ("optimal", "optimal_inaccurate"))] = \
+        Fa[~np.isin(diag.table["status"].to_numpy(), list(SOLVED))] = \
             np.nan
         Fa = Fa.reshape(len(cases), n, len(order))
         with np.errstate(divide="ignore", invalid="ignore"):

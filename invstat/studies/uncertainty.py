@@ -54,6 +54,7 @@ from invstat.problem.criterion import Criterion
 from invstat.problem.registry import make_criterion
 from invstat.statics.equilibrium import Equilibrium, equilibrium
 from invstat.statics.plan import PLAN_KEYS
+from invstat.status import SOLVED, has_solution
 
 __all__ = [
     "DISTRIBUTIONS",
@@ -650,7 +651,7 @@ class Uncertainty:
 def _nominal(eq: Equilibrium, crit: Criterion, p) -> tuple[Any, CondylarLoads]:
     eq.check_mechanism(p)
     res = crit.solve(eq, p)
-    if res.status not in ("optimal", "optimal_inaccurate") or res.condylar_loads is None:
+    if not has_solution(res.status) or res.condylar_loads is None:
         raise InvstatError(f"criterion {crit.name!r}: the nominal point did not solve "
                            f"({res.status}): {' '.join(res.message.split())}")
     return res, res.condylar_loads
@@ -731,7 +732,7 @@ class _Evaluator:
             forces, loads, diag = solve_batch(
                 self.m, self.crit, plans, plan=self.plan, params=self.params,
                 options=self.options, diagnostics=True, outputs=("forces", "condylar_loads"))
-            good = np.isin(diag.table["status"].to_numpy(), ("optimal", "optimal_inaccurate"))
+            good = np.isin(diag.table["status"].to_numpy(), list(SOLVED))
             Fi = forces.to_numpy(dtype=float, copy=True)
             Fi[~good] = np.nan
             Qi = np.stack([loads.xs(q, axis=1, level="field").to_numpy(dtype=float)

@@ -10,7 +10,6 @@ from rich.markup import escape
 from rich.table import Table
 
 from invstat.cli.app import (
-    EXIT_CODES,
     add_model_argument,
     add_option_argument,
     add_param_argument,
@@ -21,6 +20,7 @@ from invstat.cli.app import (
 )
 from invstat.errors import OptionError
 from invstat.output.console import make_console
+from invstat.status import EXIT_CODES
 from invstat.studies.compare import compare
 from invstat.text import printable
 

@@ -9,7 +9,6 @@ import sys
 
 from invstat.api import solve
 from invstat.cli.app import (
-    EXIT_CODES,
     add_model_argument,
     add_option_argument,
     add_param_argument,
@@ -21,6 +20,7 @@ from invstat.cli.app import (
 from invstat.model.model import load_model
 from invstat.output.console import make_console, print_result
 from invstat.statics.equilibrium import equilibrium
+from invstat.status import EXIT_CODES
 
 HELP = "muscle forces and joint reactions that balance the model's loads under a criterion"
 

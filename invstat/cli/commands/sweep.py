@@ -48,6 +48,7 @@ from invstat.io import atomic_path, compression_of
 from invstat.model.model import load_model
 from invstat.model.parameters import check_parameter_values
 from invstat.output.console import make_console
+from invstat.problem.compile import compile_problem
 from invstat.problem.registry import make_criterion
 from invstat.statics.equilibrium import equilibrium
 from invstat.statics.plan import supported_plan_keys
@@ -359,7 +360,7 @@ def run(args) -> int:
         eq.index(k)  # unknown names: the one message that lists what exists
     base = dict(zip(eq.p_names, eq.parameter_vector(plan, params), strict=True))
     grid.check(base)
-    closed = crit.forces_expression(eq) is not None
+    closed = compile_problem(crit, eq).kind == "closed_form"
     size = args.chunk_size or (COMPILED_CHUNK if closed else LOOP_CHUNK)
     muscles = tuple(model.muscles)
     counts: dict[str, int] = {}
@@ -416,14 +417,14 @@ def run(args) -> int:
 
     if args.out != "-":
         _print_summary(grid, muscles, stats, counts, args, crit.name, model)
-    # "plan_error": cases whose plan Equilibrium.check_geometry rejects (NaN rows), bad input
-    codes = {**EXIT_CODES, "plan_error": PlanError.exit_code}
-    worst = max((codes[s] for s in counts), default=0)
+    # plan_error (2) and mechanism (3): cases the geometry-and-mechanism check rejects
+    worst = max((EXIT_CODES[s] for s in counts), default=0)
     if worst:
         summary = ", ".join(f"{n} {s}" for s, n in sorted(counts.items()))
         sys.stderr.write(f"invstat: not every case is optimal: {summary}\n")
         if first_rejected:
-            sys.stderr.write(f"invstat: {counts.get('plan_error', 0)} case(s) rejected, the "
+            n_rejected = counts.get("plan_error", 0) + counts.get("mechanism", 0)
+            sys.stderr.write(f"invstat: {n_rejected} case(s) rejected, the "
                              f"first ({first_rejected[0]}): {first_rejected[1]}\n")
     return worst
 
