@@ -25,6 +25,11 @@ and complementarity. The QP has at most 6 unknowns; its active set is found exac
 enumeration (every support in contact first, then releasing one direction, two, ...), so the
 answer is exact to rounding. A load that pulls the mandible off its supports in a direction no
 spring resists has no equilibrium: :class:`~invstat.InfeasibleError` naming the supports.
+
+A muscle without a ``stiffness`` (e.g. the jaw openers of ``dynjaw24``) is no spring of the
+model: it carries no force (zero stiffness; option ``without_stiffness = "slack"``, the default),
+and the result names it (``info["slack"]``); ``without_stiffness = "error"`` refuses such a
+model instead. A model where no muscle has a stiffness is refused either way.
 """
 
 from __future__ import annotations
@@ -37,7 +42,6 @@ import casadi as ca
 import numpy as np
 
 from invstat import (
-    PLAN_KEYS,
     Boolean,
     Criterion,
     InfeasibleError,
@@ -46,6 +50,7 @@ from invstat import (
     OptionError,
     Result,
     SolverError,
+    StrOptions,
     force_limit_warnings,
     result_from_forces,
 )
@@ -69,13 +74,15 @@ class Spring(Criterion):
     options = (
         Option("finite", False, Boolean(),
                doc="solve the finite rotation about the hinge with exact spring lengths (Ipopt)"),
+        Option("without_stiffness", "slack", StrOptions("slack", "error"),
+               doc="muscles without a stiffness: carry no force (slack) or refuse the model"),
     )
 
     # -- closed form -------------------------------------------------------------------------
-    @staticmethod
-    def _require_stiffness(eq) -> None:
+    def _require_stiffness(self, eq) -> None:
         missing = [n for n, m in eq.model.muscles.items() if m.stiffness is None]
-        if missing:
+        if missing and (len(missing) == eq.n_muscles
+                        or self.params["without_stiffness"] == "error"):
             raise ModelFileError(
                 f"the spring criterion needs a stiffness for every muscle; missing for "
                 f"{', '.join(missing)}. Add `stiffness = ...` (N/mm) to those [muscles.*] tables "
@@ -85,9 +92,10 @@ class Spring(Criterion):
 
     @staticmethod
     def _unilateral_columns(eq) -> list[int]:
-        """Columns of ``A_R`` that belong to unilateral supports."""
-        return [j for j, (name, _) in enumerate(eq.support_columns)
-                if eq.model.supports[name].unilateral]
+        """Columns of ``A_R`` whose support only pushes (``unilateral = true``, and the joint
+        normal of an eminence support)."""
+        return [j for j, (name, d) in enumerate(eq.support_columns)
+                if eq.model.supports[name].pushes_only[d]]
 
     def forces_expression(self, eq):
         """``F(p) = C G^T (G C G^T)^-1 h`` as an SX expression of ``eq.p`` (None with
@@ -95,7 +103,8 @@ class Spring(Criterion):
         if self.params["finite"] or self._unilateral_columns(eq):
             return None
         self._require_stiffness(eq)
-        C = ca.diag(eq.stiffness)
+        C = ca.diag(ca.vertcat(*[eq.stiffness[i] if m.stiffness is not None else ca.SX(0.0)
+                                 for i, m in enumerate(eq.model.muscles.values())]))
         K = eq.G @ C @ eq.G.T
         return C @ eq.G.T @ ca.solve(K, eq.h)
 
@@ -105,7 +114,7 @@ class Spring(Criterion):
         if self._unilateral_columns(eq):
             return self._solve_contact(eq, p, t0)
         s = eq.numeric(p)
-        c = s.stiffness
+        c = np.where(np.isnan(s.stiffness), 0.0, s.stiffness)  # no stiffness: slack
         if eq.k == 0:
             F = np.zeros(eq.n_muscles)
             z = np.zeros(0)
@@ -114,14 +123,18 @@ class Spring(Criterion):
             z = -np.linalg.solve(K, s.h)  # q = N z
             F = -c * (s.G.T @ z) + 0.0  # (+0.0 clears negative zeros)
         q = s.N @ z if eq.k else np.zeros(6)
-        info = self._displacement_info(eq, p, q, F, c)
+        info = self._displacement_info(eq, p, q, F, c, -(s.G.T @ z) if eq.k else
+                                       np.zeros(eq.n_muscles))
         warnings = list(info.pop("_warnings"))
         if self.params["finite"]:
             return self._solve_finite(eq, p, F, info, warnings, t0)
+        message = "closed-form solution of the linear spring model"
+        if info["slack"]:
+            message += ("; muscles without a stiffness carry no force: "
+                        + ", ".join(info["slack"]))
         return result_from_forces(
             eq, p, F, criterion=self.name, solver="closed_form",
-            solve_time=time.perf_counter() - t0,
-            message="closed-form solution of the linear spring model", warnings=warnings,
+            solve_time=time.perf_counter() - t0, message=message, warnings=warnings,
             info=info)
 
     @staticmethod
@@ -140,15 +153,18 @@ class Spring(Criterion):
             axis = -axis
         return point, axis + 0.0  # (+0.0 clears negative zeros)
 
-    def _displacement_info(self, eq, p, q, F, c, with_hinge: bool = True) -> dict:
+    def _displacement_info(self, eq, p, q, F, c, elongation, with_hinge: bool = True) -> dict:
         theta = q[3:] / eq.L  # rad, model axes
         angle = math.degrees(float(np.linalg.norm(theta)))
+        slack = [n for n, m in eq.model.muscles.items() if m.stiffness is None]
+        e = np.where(c > 0, F / np.where(c > 0, c, 1.0), elongation)
         info = {
             "translation_mm": q[:3].tolist(),
             "translation_point_mm": eq.c0.tolist(),
             "rotation_deg": (np.degrees(theta) + 0.0).tolist(),
             "rotation_angle_deg": angle,
-            "elongation_mm": dict(zip(eq.model.muscles, (F / c).tolist(), strict=True)),
+            "elongation_mm": dict(zip(eq.model.muscles, e.tolist(), strict=True)),
+            "slack": slack,
         }
         hinge = self._hinge(eq, p) if with_hinge else None
         warnings = []
@@ -179,7 +195,7 @@ class Spring(Criterion):
     def _solve_contact(self, eq, p, t0):
         """The small-displacement spring equilibrium with unilateral supports (module docstring)."""
         s = eq.numeric(p)
-        c = s.stiffness
+        c = np.where(np.isnan(s.stiffness), 0.0, s.stiffness)  # no stiffness: slack
         uni = self._unilateral_columns(eq)
         if len(uni) > MAX_UNILATERAL_DIRECTIONS:
             raise OptionError(
@@ -197,7 +213,7 @@ class Spring(Criterion):
                 + ". Make those supports bilateral (unilateral = false) or add muscles")
         F = -c * (s.A_F.T @ q) + 0.0
         in_contact = not released
-        info = self._displacement_info(eq, p, q, F, c, with_hinge=in_contact)
+        info = self._displacement_info(eq, p, q, F, c, -(s.A_F.T @ q), with_hinge=in_contact)
         warnings = list(info.pop("_warnings"))
         info["released_supports"] = [names[j] for j in released]
         if released:
@@ -216,6 +232,9 @@ class Spring(Criterion):
         message = ("closed-form solution of the linear spring model with unilateral supports"
                    + (f"; released (lifted off): {', '.join(names[j] for j in released)}"
                       if released else "; every support stays in contact"))
+        if info["slack"]:
+            message += ("; muscles without a stiffness carry no force: "
+                        + ", ".join(info["slack"]))
         return result_from_forces(
             eq, p, F, criterion=self.name, solver="closed_form", reaction_scalars=r,
             solve_time=time.perf_counter() - t0, message=message, warnings=warnings,
@@ -231,25 +250,27 @@ class Spring(Criterion):
                 "freedom. Use the linear spring model (finite=false)")
         a, e = hinge
         s = eq.numeric(p)
+        stiffness = np.where(np.isnan(s.stiffness), 0.0, s.stiffness)
         phi = ca.SX.sym("phi")
         K = ca.SX(3, 3)
         K[0, 1], K[0, 2], K[1, 0] = -e[2], e[1], e[2]
         K[1, 2], K[2, 0], K[2, 1] = -e[0], -e[1], e[0]
         R = ca.SX.eye(3) + ca.sin(phi) * K + (1 - ca.cos(phi)) * (K @ K)
-        energy = 0
+        energy = ca.SX(0.0)
         lengths = []
         for i in range(eq.n_muscles):
             x = ca.DM(a) + R @ ca.DM(s.insertion[i] - a)
             ell = ca.norm_2(ca.DM(s.origin[i]) - x)
             lengths.append(ell)
-            energy += 0.5 * s.stiffness[i] * (ell - s.line_length[i]) ** 2
+            energy += 0.5 * stiffness[i] * (ell - s.line_length[i]) ** 2
         for f, xf in zip(s.load_forces, s.load_points, strict=True):
             x = ca.DM(a) + R @ ca.DM(xf - a)
             energy -= ca.dot(ca.DM(f), x - ca.DM(xf))
         phi0 = math.radians(info["hinge_opening_deg"])  # about e, + = opening
         # scale the objective by the linear model's strain energy so that Ipopt's tolerances
         # are relative (loads of a few mN and of MN converge alike)
-        e_scale = 0.5 * float(np.sum(F_lin**2 / s.stiffness))
+        stiff = stiffness > 0
+        e_scale = 0.5 * float(np.sum(F_lin[stiff] ** 2 / stiffness[stiff]))
         if not e_scale > 0:  # no load moment: the unloaded position is the solution
             return result_from_forces(
                 eq, p, np.zeros(eq.n_muscles), criterion=self.name, solver="closed_form",
@@ -276,7 +297,7 @@ class Spring(Criterion):
                               f"({stats['return_status']}); the linear answer rotates "
                               f"{info['rotation_angle_deg']:.1f} deg")
         f_len = ca.Function("len", [phi], [ca.vertcat(*lengths)])
-        F = s.stiffness * (np.asarray(f_len(ph)).ravel() - s.line_length)
+        F = stiffness * (np.asarray(f_len(ph)).ravel() - s.line_length)
         # equilibrium in the rotated configuration: wrenches at the displaced points
         Rn = np.asarray(ca.Function("R", [phi], [R])(ph))
         ins = a + (s.insertion - a) @ Rn.T
@@ -299,7 +320,8 @@ class Spring(Criterion):
             "max_relative_difference_from_linear": float(
                 np.max(np.abs(F - F_lin)) / max(np.max(np.abs(F_lin)), 1e-300)),
             **_largest_muscle_change(eq.model.muscles, F, F_lin),
-            "elongation_mm": dict(zip(eq.model.muscles, (F / s.stiffness).tolist(),
+            "elongation_mm": dict(zip(eq.model.muscles,
+                                      (np.asarray(f_len(ph)).ravel() - s.line_length).tolist(),
                                       strict=True)),
         })
         warnings = [w_ for w_ in warnings if "finite=true" not in w_]
@@ -322,7 +344,7 @@ class Spring(Criterion):
             nit=int(stats["iter_count"]),
             solver="ipopt", solve_time=time.perf_counter() - t0, residual=res,
             indeterminate=eq.indeterminacy(), warnings=tuple(warnings),
-            plan={k: float(p[i]) for i, k in enumerate(PLAN_KEYS)}, info=info,
+            plan=eq.plan_of(p), pose=eq.pose_of(p), info=info,
             condylar_loads=eq.condylar_loads(p, support_R))
 
 
@@ -386,7 +408,7 @@ def _contact_equilibrium(A_F, c, A_R, w, unilateral):
 def _pulling(eq, p, unilateral, names) -> str:
     """The unilateral reaction columns that pull in the bilateral (all held) solution."""
     s = eq.numeric(p)
-    c = s.stiffness
+    c = np.where(np.isnan(s.stiffness), 0.0, s.stiffness)
     if eq.k == 0:
         F = np.zeros(eq.n_muscles)
     else:

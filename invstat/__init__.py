@@ -14,7 +14,7 @@ Data flows one way: model file -> :class:`Model` -> (plan) -> symbolic statics
 from __future__ import annotations
 
 from invstat import aliases, status, tolerances, validation
-from invstat.api import solve
+from invstat.api import capacity, solve
 from invstat.batch.batch import jacobian_batch, solve_batch
 from invstat.condylar import CondylarLoad, CondylarLoadJacobian, CondylarLoads
 from invstat.derivatives.sensitivity import Sensitivity, sensitivity, superposition_table
@@ -27,6 +27,7 @@ from invstat.errors import (
     ModelFileError,
     OptionError,
     PlanError,
+    PoseError,
     SolverError,
     UnknownCriterionError,
 )
@@ -104,6 +105,7 @@ __all__ = [
     "OptionError",
     "Options",
     "PlanError",
+    "PoseError",
     "Predicate",
     "Result",
     "Sensitivity",
@@ -114,6 +116,7 @@ __all__ = [
     "UnknownCriterionError",
     "available_criteria",
     "calibrate",
+    "capacity",
     "compare",
     "compile_problem",
     "equilibrium",

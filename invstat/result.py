@@ -112,6 +112,9 @@ class Result:
         inequality rows, in the dual cone for second-order cones; empty for closed forms.
     tie_break : TieBreak or None
         The tie-break stage's outcome where it ran (the optimum may not be unique in F).
+    pose : mapping of str to float
+        The jaw pose solved (every pose key, zeros included; empty for results built without
+        one).
     info : mapping
         Criterion-specific extras (e.g. the spring's rigid displacement, an optimisation
         criterion's objective class and the backend's native status).
@@ -144,6 +147,7 @@ class Result:
     multipliers: Mapping[str, np.ndarray] = field(default_factory=dict)
     tie_break: TieBreak | None = None
     info: Mapping[str, Any] = field(default_factory=dict)
+    pose: Mapping[str, float] = field(default_factory=dict)
     condylar_loads: CondylarLoads | None = None
 
     def __post_init__(self):
@@ -153,6 +157,7 @@ class Result:
         object.__setattr__(self, "reactions", _frozen(self.reactions).reshape(-1, 3))
         object.__setattr__(self, "load_vectors", _frozen(self.load_vectors).reshape(-1, 3))
         object.__setattr__(self, "plan", MappingProxyType(dict(self.plan)))
+        object.__setattr__(self, "pose", MappingProxyType(dict(self.pose)))
         object.__setattr__(self, "info", MappingProxyType(dict(self.info)))
         object.__setattr__(self, "variables", MappingProxyType(
             {str(k): float(v) for k, v in dict(self.variables).items()}))
@@ -218,6 +223,7 @@ class Result:
             "indeterminate": self.indeterminate,
             "warnings": list(self.warnings),
             "plan": dict(self.plan),
+            "pose": dict(self.pose),
             "info": _jsonable(self._info_view()),
             "condylar_loads": (self.condylar_loads.to_dict()
                                if solved and self.condylar_loads is not None else None),

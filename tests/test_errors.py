@@ -163,6 +163,13 @@ def test_spring_needs_stiffness():
     del d["muscles"]["b"]["stiffness"]
     with pytest.raises(errors.ModelFileError, match=r"needs a stiffness for every muscle; "
                        r"missing for b"):
+        invstat.solve(load(d), "spring", options={"without_stiffness": "error"})
+    # by default a muscle without a stiffness is slack, and the result says so
+    res = invstat.solve(load(d), "spring")
+    assert res.muscle_forces["b"] == 0.0 and res.info["slack"] == ["b"]
+    for name in d["muscles"]:
+        d["muscles"][name].pop("stiffness", None)
+    with pytest.raises(errors.ModelFileError, match=r"missing for .*b"):
         invstat.solve(load(d), "spring")
 
 

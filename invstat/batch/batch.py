@@ -74,6 +74,7 @@ def iter_batches(model: str | Path | Model, criterion: str | Criterion = "spring
                  diagnostics: bool = True,
                  chunks: Iterable[np.ndarray] | None = None, n_cases: int | None = None,
                  progress: Callable[[int], None] | None = None,
+                 pose: Mapping[str, float] | None = None,
                  reactions: bool = False,
                  ) -> Iterator[tuple[Any, dict[str, Any]]]:
     """Solve cases chunk by chunk, yielding ``(index, arrays)`` in case order.
@@ -90,7 +91,7 @@ def iter_batches(model: str | Path | Model, criterion: str | Criterion = "spring
 
     Parameters
     ----------
-    model, criterion, plans, keys, plan, params, options, chunk_size, jit, threads, scheduler
+    model, criterion, plans, keys, plan, params, options, chunk_size, jit, threads, scheduler, pose
         As in :func:`solve_batch`.
     wrt : sequence of str, optional
         Plan keys or model-parameter names to differentiate the forces with respect to.
@@ -108,7 +109,7 @@ def iter_batches(model: str | Path | Model, criterion: str | Criterion = "spring
     m = load_model(model)
     crit = criterion_with_options(criterion, options)
     eq = equilibrium(m)
-    base = eq.parameter_vector(plan, params)
+    base = eq.parameter_vector(plan, params, pose)
     wrt_t = tuple(str(w) for w in (wrt or ()))
     if len(set(wrt_t)) != len(wrt_t):
         raise PlanError(f"wrt names a parameter more than once: {list(wrt_t)}")
@@ -177,6 +178,7 @@ def solve_batch(model: str | Path | Model, criterion: str | Criterion = "spring"
                 chunk_size: int | None = None, jit: bool | None = None,
                 threads: int | None = None, scheduler=None,
                 progress: Callable[[int], None] | None = None,
+                pose: Mapping[str, float] | None = None,
                 outputs: Sequence[str] = ("forces",)):
     """Muscle forces of many cases: one row per case, one column per muscle.
 
@@ -187,12 +189,15 @@ def solve_batch(model: str | Path | Model, criterion: str | Criterion = "spring"
     criterion : str or Criterion, default "spring"
     plans : pandas.DataFrame, (N, k) array or list of mappings
         The cases. A DataFrame's columns (an array's ``keys``) name plan keys (``dtr`` mm,
-        ``drot`` deg, ...) or model parameters (``Model.parameters()`` names); entries not
-        named keep the value from ``plan``/``params``/the model.
+        ``drot`` deg, ...), pose keys (``open`` deg, ``glide`` mm, ``gape`` mm) or model
+        parameters (``Model.parameters()`` names); entries not named keep the value from
+        ``plan``/``pose``/``params``/the model.
     keys : sequence of str, optional
         Column names for an array ``plans``.
     plan, params : mapping, optional
         The base plan and model-parameter overrides every case starts from.
+    pose : mapping, optional
+        The base jaw pose every case starts from (``open``, ``glide``, ``gape``).
     options : mapping, optional
         Criterion options.
     diagnostics : bool, default False
@@ -269,7 +274,7 @@ def solve_batch(model: str | Path | Model, criterion: str | Criterion = "spring"
                           f"{outputs!r}")
     m = load_model(model)
     want_loads = "condylar_loads" in outputs
-    gen = iter_batches(m, criterion, plans, keys=keys, plan=plan, params=params,
+    gen = iter_batches(m, criterion, plans, keys=keys, plan=plan, params=params, pose=pose,
                        options=options, chunk_size=chunk_size, jit=jit, threads=threads,
                        scheduler=scheduler, progress=progress, diagnostics=diagnostics,
                        reactions=want_loads)
@@ -279,7 +284,7 @@ def solve_batch(model: str | Path | Model, criterion: str | Criterion = "spring"
         return (forces, diag) if diagnostics else forces
     eq = equilibrium(m)
     cp = compile_problem(criterion_with_options(criterion, options), eq)
-    base = eq.parameter_vector(plan, params)
+    base = eq.parameter_vector(plan, params, pose)
     names, values, _ = case_table(plans, keys, eq, base)
     chunk = CaseChunk(tuple(eq.index(nm) for nm in names), names, base, values)
     loads = condylar_frame(cp, chunk, forces, R)
@@ -293,7 +298,8 @@ def jacobian_batch(model: str | Path | Model, criterion: str | Criterion = "spri
                    options: Mapping[str, Any] | None = None, diagnostics: bool = False,
                    chunk_size: int | None = None, jit: bool | None = None,
                    threads: int | None = None, scheduler=None,
-                   progress: Callable[[int], None] | None = None):
+                   progress: Callable[[int], None] | None = None,
+                   pose: Mapping[str, float] | None = None):
     """Muscle forces and their derivatives for many cases.
 
     Parameters
@@ -324,7 +330,7 @@ def jacobian_batch(model: str | Path | Model, criterion: str | Criterion = "spri
     m = load_model(model)
     if wrt is None:
         wrt = supported_plan_keys(m)
-    gen = iter_batches(m, criterion, plans, keys=keys, plan=plan, params=params,
+    gen = iter_batches(m, criterion, plans, keys=keys, plan=plan, params=params, pose=pose,
                        options=options, wrt=wrt, chunk_size=chunk_size, jit=jit,
                        threads=threads, scheduler=scheduler, progress=progress,
                        diagnostics=diagnostics)

@@ -12,6 +12,7 @@ from invstat.errors import PlanError
 from invstat.model.parameters import check_parameter_values
 from invstat.statics.equilibrium import Equilibrium
 from invstat.statics.plan import PLAN_KEYS
+from invstat.statics.pose import POSE_KEYS, validate_pose
 
 __all__ = ["CaseSet", "case_table", "checked_chunks", "chunks_of"]
 
@@ -121,13 +122,19 @@ def case_table(plans, keys: Sequence[str] | None, eq: Equilibrium,
     for nm in names:
         eq.index(nm)
     eq.validate_params([nm for j, nm in enumerate(names)
-                        if nm not in PLAN_KEYS or np.any(values[:, j] != 0.0)])
+                        if (nm not in PLAN_KEYS and nm not in POSE_KEYS)
+                        or np.any(values[:, j] != 0.0)])
     bad = ~np.isfinite(values)
     if bad.any():
         i, j = map(int, np.argwhere(bad)[0])
         raise PlanError(f"case {i}: {names[j]!r} is {float(values[i, j])}; every value must "
                         f"be finite ({int(bad.sum())} non-finite value(s) in the plans)")
     check_parameter_values(names, values, dict(zip(eq.p_names, base, strict=True)))
+    if "gape" in names:
+        gape = values[:, names.index("gape")]
+        wrong = np.flatnonzero((gape < 0.0) | (gape > eq.pose_geometry.max_gape))
+        if wrong.size:
+            validate_pose({"gape": float(gape[wrong[0]])}, eq.model)  # raises, naming it
     return names, values, index
 
 

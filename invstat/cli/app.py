@@ -44,14 +44,14 @@ import warnings
 from collections.abc import Iterable, Iterator, Sequence
 
 from invstat import __version__
-from invstat.errors import InvstatError, InvstatWarning, OptionError, PlanError
+from invstat.errors import InvstatError, InvstatWarning, OptionError, PlanError, PoseError
 from invstat.io import written_files
 from invstat.status import EXIT_CODES
 from invstat.text import printable
 
 __all__ = ["EXIT_CODES", "add_model_argument", "add_option_argument", "add_param_argument",
-           "add_plan_argument", "add_width_argument", "main", "parse_assignments",
-           "report_warnings"]
+           "add_plan_argument", "add_pose_argument", "add_width_argument", "main",
+           "parse_assignments", "parse_pose", "report_warnings"]
 
 #: sub-command name -> module under invstat.commands
 COMMANDS = {
@@ -64,6 +64,7 @@ COMMANDS = {
     "sensitivity": "sensitivity",
     "study": "study",
     "compare": "compare",
+    "capacity": "capacity",
     "mesh": "mesh",
     "show": "show",
     "export": "export", "import": "import_",
@@ -101,7 +102,7 @@ def parse_value(text: str):
 
 
 #: The flag each kind of assignment comes from (for messages).
-_FLAGS = {"plan": "--plan", "param": "--param", "option": "--option"}
+_FLAGS = {"plan": "--plan", "param": "--param", "option": "--option", "pose": "--pose"}
 
 
 def parse_assignments(items: Sequence[str] | None, what: str, *,
@@ -124,7 +125,7 @@ def parse_assignments(items: Sequence[str] | None, what: str, *,
         For an item without ``=``, a key given twice or (``numeric``) a value that is not a
         number.
     """
-    err = OptionError if what == "option" else PlanError
+    err = OptionError if what == "option" else PoseError if what == "pose" else PlanError
     flag = _FLAGS.get(what, f"--{what}")
     out: dict = {}
     for item in items or ():
@@ -173,6 +174,21 @@ def add_plan_argument(parser: argparse.ArgumentParser) -> None:
                         type=_assignment,
                         help="osteotomy plan entry, repeatable: dtr (mm), drot, yaw_right, "
                              "pitch_right, roll_right, yaw_left, pitch_left, roll_left (deg)")
+
+
+def add_pose_argument(parser: argparse.ArgumentParser) -> None:
+    """The shared ``--pose KEY=VALUE`` jaw pose (repeatable)."""
+    parser.add_argument("--pose", action="append", metavar="KEY=VALUE", default=[],
+                        type=_assignment,
+                        help="jaw pose of the whole mandible, repeatable: open (deg, rotation "
+                             "about the intercondylar axis, + = opening), glide (mm, along "
+                             "the eminence), gape (mm, incisal opening at infradentale)")
+
+
+def parse_pose(args) -> dict[str, float]:
+    """The ``--pose`` items of parsed arguments as ``{key: float}`` (checked later against
+    the model)."""
+    return parse_assignments(getattr(args, "pose", None), "pose", numeric=True)
 
 
 def add_param_argument(parser: argparse.ArgumentParser, *aliases: str,

@@ -56,6 +56,7 @@ from invstat.problem.criterion import Criterion
 from invstat.problem.registry import criterion_with_options
 from invstat.statics.equilibrium import equilibrium
 from invstat.statics.plan import PLAN_KEYS, PLAN_UNITS, supported_plan_keys
+from invstat.statics.pose import POSE_UNITS
 
 __all__ = ["METHODS", "Sensitivity", "parameter_unit", "sensitivity", "superposition_table"]
 
@@ -87,7 +88,7 @@ def parameter_unit(name: str) -> str:
     >>> parameter_unit("dtr"), parameter_unit("drot"), parameter_unit("muscles.a.stiffness")
     ('mm', 'deg', 'N/mm')
     """
-    return PLAN_UNITS.get(name) or model_parameter_unit(name)
+    return PLAN_UNITS.get(name) or POSE_UNITS.get(name) or model_parameter_unit(name)
 
 
 @dataclass(frozen=True)
@@ -110,6 +111,8 @@ class Sensitivity:
     plan : mapping of str to float
         The full plan at the point (every key).
     muscle_names : tuple of str
+    pose : mapping of str to float
+        The jaw pose at the point (every pose key; empty if built without one).
     forces : (n,) float, N
         Muscle tensions at the point.
     jacobian : (n, q) float
@@ -164,10 +167,12 @@ class Sensitivity:
     jacobian_minus: np.ndarray | None = None
     warnings: tuple[str, ...] = ()
     info: Mapping[str, Any] = field(default_factory=dict)
+    pose: Mapping[str, float] = field(default_factory=dict)
     condylar_load_jacobian: CondylarLoadJacobian | None = None
 
     def __post_init__(self):
         set_ = object.__setattr__
+        set_(self, "pose", MappingProxyType(dict(self.pose)))
         for name in ("values", "forces", "jacobian", "reactions", "reaction_jacobian",
                      "hessian", "reaction_hessian", "hessian_diagonal",
                      "reaction_hessian_diagonal", "jacobian_plus", "jacobian_minus"):
@@ -335,6 +340,7 @@ class Sensitivity:
             "params": list(self.params),
             "values": dict(zip(self.params, map(num, self.values), strict=True)),
             "plan": dict(self.plan),
+            "pose": dict(self.pose),
             "forces": dict(zip(self.muscle_names, map(num, self.forces), strict=True)),
             "reaction_jacobian": nested(self.reaction_names, self.reaction_jacobian),
             "one_sided": {m: list(self.one_sided_params.get(m, ()))
@@ -415,7 +421,8 @@ def sensitivity(model: str | Path | Model, criterion: str | Criterion = "spring"
                 params: Sequence[str] | None = None,
                 values: Mapping[str, float] | None = None,
                 hessian: bool | str = False,
-                options: Mapping[str, Any] | None = None) -> Sensitivity:
+                options: Mapping[str, Any] | None = None,
+                pose: Mapping[str, float] | None = None) -> Sensitivity:
     """Jacobian (and optionally Hessian) of muscle forces and support reactions.
 
     Parameters
@@ -426,8 +433,9 @@ def sensitivity(model: str | Path | Model, criterion: str | Criterion = "spring"
     plan : mapping, optional
         The osteotomy plan at which to differentiate (mm, deg).
     params : sequence of str, optional
-        Parameters to differentiate with respect to: plan keys and dotted model-parameter
-        names (see :meth:`Model.parameters`). Default: every plan key the model supports.
+        Parameters to differentiate with respect to: plan keys, pose keys (``open``, ``glide``,
+        ``gape``) and dotted model-parameter names (see :meth:`Model.parameters`). Default:
+        every plan key the model supports.
     values : mapping, optional
         Model-parameter overrides at the point (as ``params`` of :func:`invstat.solve`).
     hessian : bool or "diagonal"
@@ -436,6 +444,8 @@ def sensitivity(model: str | Path | Model, criterion: str | Criterion = "spring"
         needs; about ten times cheaper for a closed form with many parameters).
     options : mapping, optional
         Criterion options.
+    pose : mapping, optional
+        The jaw pose at which to differentiate (``open`` deg, ``glide`` mm, ``gape`` mm).
 
     Returns
     -------
@@ -471,7 +481,7 @@ def sensitivity(model: str | Path | Model, criterion: str | Criterion = "spring"
     if dup:
         raise PlanError(f"parameter(s) named more than once: {', '.join(dup)}")
     idx = eq.validate_params(params)
-    p = eq.parameter_vector(plan, values)
+    p = eq.parameter_vector(plan, values, pose)
     checks.check(eq, p)
     if hessian not in (True, False, "diagonal"):
         raise OptionError(f"hessian must be true, false or 'diagonal', got {hessian!r}")
@@ -489,7 +499,7 @@ def sensitivity(model: str | Path | Model, criterion: str | Criterion = "spring"
     s = Sensitivity(
         criterion=crit.name, params=tuple(params),
         units=tuple(parameter_unit(k) for k in params), values=p[idx],
-        plan={k: float(p[i]) for i, k in enumerate(PLAN_KEYS)},
+        plan=eq.plan_of(p), pose=eq.pose_of(p),
         muscle_names=tuple(m.muscles), warnings=tuple(warnings), **d)
     loads = eq.condylar_loads(p, np.asarray(s.reactions, float).reshape(-1, 3), split=split)
     return dataclasses.replace(s, condylar_load_jacobian=condylar_load_jacobian(s, loads))

@@ -9,7 +9,7 @@ sensitivities, sweeps and fitting (their units and checks: :mod:`invstat.model.p
 ``invstat params MODEL`` lists them with their values)::
 
     muscles.<name>.origin.x | .y | .z        muscles.<name>.insertion.x | .y | .z
-    muscles.<name>.pcsa | .length | .stiffness | .max_stress
+    muscles.<name>.pcsa | .length | .stiffness | .max_stress | .optimal_length | .tendon_ratio
     supports.<name>.point.x | .y | .z
     loads.<name>.point.x | .y | .z           loads.<name>.direction.x | .y | .z
     loads.<name>.magnitude                   segments.<name>.pivot.x | .y | .z
@@ -32,7 +32,7 @@ from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any
+from typing import Any, NoReturn
 
 import numpy as np
 import tomli_w
@@ -71,9 +71,11 @@ Vec3 = tuple[float, float, float]
 DEFAULT_MAX_STRESS = 40.0
 #: Bundled model names and the files that hold them (``default`` is an alias).
 BUNDLED_MODELS = {"dynjaw": "dynjaw.toml", "pachnicz2021": "pachnicz2021.toml",
-                  "default": "pachnicz2021.toml"}
+                  "default": "pachnicz2021.toml", "dynjaw24": "dynjaw24.toml"}
+#: Support kinds (``kind`` in ``[supports.*]``).
+SUPPORT_KINDS = ("ball", "eminence")
 #: Extra top-level tables a model file may carry; kept verbatim for the modules that read them.
-EXTENSION_TABLES = ("mesh", "split", "calibration", "provenance")
+EXTENSION_TABLES = ("mesh", "split", "calibration", "provenance", "pose")
 #: Names of segments, supports, muscles and loads: ASCII letters, digits, ``_`` and ``-``, not
 #: starting with ``-``, at most 100 characters (they become parameter names, CSV headers,
 #: labels of figures and --grid/--param keys; see docs/model-format.md).
@@ -153,6 +155,12 @@ class Support:
         Slope of the articular eminence below the anterior direction in the sagittal plane, as
         given in the file (``eminence_angle = deg``); at most one of ``normal`` and
         ``eminence_angle`` is set.
+    kind : {"ball", "eminence"}
+        ``"ball"`` (default): held along ``directions``. ``"eminence"``: the condyle on the
+        articular eminence: ``directions`` are ``-n`` (the eminence pushes the condyle away from
+        the skull, only pushes: r >= 0, compressive load r) and the mediolateral direction (both
+        ways, the walls of the fossa), so the mandible may rotate and glide along the eminence
+        path; both directions are fixed to the skull.
     """
 
     name: str
@@ -162,6 +170,14 @@ class Support:
     unilateral: bool = False
     normal: Vec3 | None = None
     eminence_angle: float | None = None
+    kind: str = "ball"
+
+    @property
+    def pushes_only(self) -> tuple[bool, ...]:
+        """Per direction: True where the reaction may only push (r >= 0) as the file says."""
+        if self.kind == "eminence":
+            return (True,) + (False,) * (len(self.directions) - 1)
+        return (self.unilateral,) * len(self.directions)
 
     def joint_normal(self, frame: Frame) -> np.ndarray:
         """The joint normal ``n``: unit, from the condyle towards the skull, model frame.
@@ -215,6 +231,11 @@ class Muscle:
     stiffness : float or None, N/mm
         Secant stiffness used by the spring criterion.
     max_stress : float, N/cm^2
+    optimal_length : float or None, mm
+        Muscle-tendon length at which the muscle develops its maximum active force; used by
+        the optional force-length scaling of ``Fmax`` (see :mod:`invstat.statics.pose`).
+    tendon_ratio : float, 0 <= r < 1
+        Tendon share of ``optimal_length`` (rigid tendon) for the force-length scaling.
     """
 
     name: str
@@ -225,6 +246,8 @@ class Muscle:
     length: float | None = None
     stiffness: float | None = None
     max_stress: float = DEFAULT_MAX_STRESS
+    optimal_length: float | None = None
+    tendon_ratio: float = 0.0
 
     @property
     def fmax(self) -> float:
@@ -370,6 +393,9 @@ class Model:
             if m.stiffness is not None:
                 p[f"muscles.{m.name}.stiffness"] = m.stiffness
             p[f"muscles.{m.name}.max_stress"] = m.max_stress
+            if m.optimal_length is not None:
+                p[f"muscles.{m.name}.optimal_length"] = m.optimal_length
+                p[f"muscles.{m.name}.tendon_ratio"] = m.tendon_ratio
         for ld in self.loads.values():
             _put_vec(p, f"loads.{ld.name}.point", ld.point)
             _put_vec(p, f"loads.{ld.name}.direction", ld.direction)
@@ -420,9 +446,13 @@ class Model:
                            for s in self.segments.values()}
         out["supports"] = {}
         for s in self.supports.values():
-            out["supports"][s.name] = {"segment": s.segment, "point": list(s.point),
-                                       "directions": [list(d) for d in s.directions],
-                                       "unilateral": s.unilateral}
+            if s.kind == "ball":
+                out["supports"][s.name] = {"segment": s.segment, "point": list(s.point),
+                                           "directions": [list(d) for d in s.directions],
+                                           "unilateral": s.unilateral}
+            else:  # directions and pushing follow from the kind
+                out["supports"][s.name] = {"segment": s.segment, "point": list(s.point),
+                                           "kind": s.kind}
             if s.normal is not None:
                 out["supports"][s.name]["normal"] = list(s.normal)
             if s.eminence_angle is not None:
@@ -436,6 +466,10 @@ class Model:
             if m.stiffness is not None:
                 d["stiffness"] = m.stiffness
             d["max_stress"] = m.max_stress
+            if m.optimal_length is not None:
+                d["optimal_length"] = m.optimal_length
+            if m.tendon_ratio:
+                d["tendon_ratio"] = m.tendon_ratio
             out["muscles"][m.name] = d
         out["loads"] = {ld.name: {"segment": ld.segment, "point": list(ld.point),
                                   "direction": list(ld.direction), "magnitude": ld.magnitude}
@@ -505,12 +539,16 @@ _SCHEMA: dict[str, dict[str, tuple[str, bool]]] = {
     "segments": {"pivot": ("vec3", False)},
     "supports": {"segment": ("str", True), "point": ("vec3", True),
                  "directions": ("vec3list", False), "unilateral": ("bool", False),
-                 "normal": ("vec3", False), "eminence_angle": ("eminence", False)},
+                 "normal": ("vec3", False), "eminence_angle": ("eminence", False),
+                 "kind": ("str", False)},
     "muscles": {"segment": ("str", True), "origin": ("vec3", True), "insertion": ("vec3", True),
                 "pcsa": ("positive", True), "length": ("positive", False),
-                "stiffness": ("positive", False), "max_stress": ("positive", False)},
+                "stiffness": ("positive", False), "max_stress": ("positive", False),
+                "optimal_length": ("positive", False), "tendon_ratio": ("nonnegative", False)},
     "loads": {"segment": ("str", True), "point": ("vec3", True), "direction": ("vec3", True),
               "magnitude": ("nonnegative", True)},
+    # the gape coupling of the jaw poses (invstat.statics.pose)
+    "pose": {"glide_per_degree": ("nonnegative", False), "max_gape": ("positive", False)},
 }
 
 
@@ -520,7 +558,7 @@ class _Checker:
     def __init__(self, file: str):
         self.file = file
 
-    def fail(self, table: str | None, key: str | None, problem: str) -> None:
+    def fail(self, table: str | None, key: str | None, problem: str) -> NoReturn:
         raise ModelFileError(problem, file=self.file, table=table, key=key)
 
     def table(self, raw: Any, kind: str, table: str | None) -> dict:
@@ -554,7 +592,8 @@ class _Checker:
                 self.fail(table, key, bad + _typename(v))
             return v
         if kind in ("positive", "nonnegative"):
-            return self.number(v, table, key, RULES[key])
+            rule = RULES.get(key) or ValueRule("", 0.0, strict=kind == "positive")
+            return self.number(v, table, key, rule)
         if kind == "eminence":
             x = self.number(v, table, key, NUMBER, _EXPECT[kind])
             if not -90.0 < x < 90.0:
@@ -628,6 +667,22 @@ class _Checker:
             n = 1.0
         x, y, z = (float(c) / n for c in v)
         return (x, y, z)
+
+
+def _eminence_directions(frame: Frame, normal: Vec3 | None,
+                         angle: float | None) -> tuple[Vec3, Vec3] | None:
+    """(-joint normal, mediolateral) of an eminence support: unit, orthogonal, model frame
+    (the first is the direction the eminence pushes the condyle); None if the normal is
+    (nearly) mediolateral itself."""
+    n = Support("", "", (0.0, 0.0, 0.0), normal=normal, eminence_angle=angle).joint_normal(frame)
+    left = np.asarray(frame.left, float)
+    ml = left - (left @ n) * n
+    if float(np.linalg.norm(ml)) < 1e-6:
+        return None
+    ml = ml / np.linalg.norm(ml)
+    # the eminence pushes the condyle away from the skull: along -n
+    return ((float(-n[0]) + 0.0, float(-n[1]) + 0.0, float(-n[2]) + 0.0),
+            (float(ml[0]), float(ml[1]), float(ml[2])))
 
 
 def _typename(v: Any) -> str:
@@ -713,9 +768,29 @@ def model_from_dict(data: Mapping[str, Any], *, file: str = "<dict>") -> Model:
                 ck.fail(table, "normal", "the joint normal points from the condyle towards "
                         "the skull, so its component along the frame's superior direction "
                         f"must be positive (it is {float(np.dot(normal, frame.superior)):.3g})")
+        kind = t.get("kind", "ball")
+        if kind not in SUPPORT_KINDS:
+            ck.fail(table, "kind", f"expected one of {', '.join(map(repr, SUPPORT_KINDS))}, "
+                    f"got {kind!r}")
+        unilateral = t.get("unilateral", False)
+        if kind == "eminence":
+            for key in ("directions", "unilateral"):
+                if key in t:
+                    ck.fail(table, key, "not allowed with kind = \"eminence\" (it holds the "
+                            "joint normal, pushing only, and the mediolateral direction)")
+            if normal is None and "eminence_angle" not in t:
+                ck.fail(table, "kind", "kind = \"eminence\" needs eminence_angle = deg or "
+                        "normal = [x, y, z] (the direction the eminence pushes the condyle)")
+            unilateral = False
+            emi = _eminence_directions(frame, normal, t.get("eminence_angle"))
+            if emi is None:
+                ck.fail(table, "normal", "the joint normal of an eminence support must not be "
+                        "mediolateral (it is the direction the eminence pushes the condyle)")
+            dirs = emi
         supports[name] = Support(name=name, segment=check_segment(t, table), point=t["point"],
-                                 directions=dirs, unilateral=t.get("unilateral", False),
-                                 normal=normal, eminence_angle=t.get("eminence_angle"))
+                                 directions=dirs, unilateral=unilateral,
+                                 normal=normal, eminence_angle=t.get("eminence_angle"),
+                                 kind=kind)
 
     muscles: dict[str, Muscle] = {}
     if not top["muscles"]:
@@ -729,7 +804,12 @@ def model_from_dict(data: Mapping[str, Any], *, file: str = "<dict>") -> Model:
         muscles[name] = Muscle(name=name, segment=check_segment(t, table), origin=t["origin"],
                                insertion=t["insertion"], pcsa=t["pcsa"], length=t.get("length"),
                                stiffness=t.get("stiffness"),
-                               max_stress=t.get("max_stress", DEFAULT_MAX_STRESS))
+                               max_stress=t.get("max_stress", DEFAULT_MAX_STRESS),
+                               optimal_length=t.get("optimal_length"),
+                               tendon_ratio=t.get("tendon_ratio", 0.0))
+        if "tendon_ratio" in t and "optimal_length" not in t:
+            ck.fail(table, "tendon_ratio", "needs optimal_length (the force-length scaling "
+                    "uses both)")
 
     loads: dict[str, Load] = {}
     for name, raw in top.get("loads", {}).items():
@@ -745,6 +825,8 @@ def model_from_dict(data: Mapping[str, Any], *, file: str = "<dict>") -> Model:
     for name, raw in raw_landmarks.items():
         landmarks[name] = ck.vec3(raw, "landmarks", name, _EXPECT["vec3"], RULES["point"])
 
+    if "pose" in top:
+        ck.table(top["pose"], "pose", "pose")
     extensions = {k: copy.deepcopy(dict(top[k])) for k in EXTENSION_TABLES if k in top}
     if checks is not None:
         extensions["checks"] = dict(checks)
@@ -810,7 +892,7 @@ def bundled_model_text(name: str) -> str:
 
 def load_model(source: str | os.PathLike | Model) -> Model:
     """Load a model from a file path or a bundled name (``dynjaw``, ``pachnicz2021``,
-    ``default``); a :class:`Model` is returned unchanged.
+    ``default``, ``dynjaw24``); a :class:`Model` is returned unchanged.
 
     A string that is exactly a bundled name always means the bundled model, even when a file of
     that name exists in the current folder (then a warning says how to load the file: write it

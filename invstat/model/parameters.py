@@ -10,6 +10,8 @@ Every numeric field of a model is a *parameter* with a dotted name::
     muscles.<name>.length                                  mm, > 0
     muscles.<name>.stiffness                               N/mm, > 0
     muscles.<name>.max_stress                              N/cm^2, > 0
+    muscles.<name>.optimal_length                          mm, > 0 (where given)
+    muscles.<name>.tendon_ratio                            1, >= 0 and < 1 (with optimal_length)
     loads.<name>.point.x | .y | .z                         mm
     loads.<name>.direction.x | .y | .z                     1 (normalised; not all zero)
     loads.<name>.magnitude                                 N, >= 0
@@ -61,7 +63,8 @@ VECTOR_FIELDS: dict[str, tuple[str, ...]] = {
     "loads": ("point", "direction")}
 #: Scalar fields of each table (parameters ``TABLE.NAME.FIELD``).
 SCALAR_FIELDS: dict[str, tuple[str, ...]] = {
-    "segments": (), "supports": (), "muscles": ("pcsa", "length", "stiffness", "max_stress"),
+    "segments": (), "supports": (), "muscles": ("pcsa", "length", "stiffness", "max_stress",
+                                                "optimal_length", "tendon_ratio"),
     "loads": ("magnitude",)}
 AXES = ("x", "y", "z")
 
@@ -131,18 +134,22 @@ class ValueRule:
         The lower bound, if any.
     strict : bool
         True: ``value > lower``; False: ``value >= lower``.
+    upper : float or None
+        An upper bound, if any (always strict: ``value < upper``).
     """
 
     unit: str
     lower: float | None = None
     strict: bool = False
+    upper: float | None = None
 
     @property
     def bound(self) -> str:
-        """``"> 0"``, ``">= 0"`` or ``"finite"``."""
+        """``"> 0"``, ``">= 0"``, ``">= 0 and < 1"`` or ``"finite"``."""
         if self.lower is None:
             return "finite"
-        return f"{'>' if self.strict else '>='} {self.lower:g}"
+        high = "" if self.upper is None else f" and < {self.upper:g}"
+        return f"{'>' if self.strict else '>='} {self.lower:g}{high}"
 
     @property
     def expect(self) -> str:
@@ -170,6 +177,8 @@ class ValueRule:
                 low = np.zeros(x.shape, bool)
             else:
                 low = (x <= self.lower) if self.strict else (x < self.lower)
+            if self.upper is not None:
+                low = low | (x >= self.upper)
         bad = nonfinite | large | low
         if not bad.any():
             return None
@@ -191,6 +200,8 @@ RULES: dict[str, ValueRule] = {
     "stiffness": ValueRule("N/mm", 0.0, strict=True),
     "max_stress": ValueRule("N/cm^2", 0.0, strict=True),
     "magnitude": ValueRule("N", 0.0),
+    "optimal_length": ValueRule("mm", 0.0, strict=True),
+    "tendon_ratio": ValueRule("1", 0.0, upper=1.0),
 }
 
 

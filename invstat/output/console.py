@@ -11,7 +11,7 @@ from invstat.result import Result
 from invstat.text import printable
 
 __all__ = ["FULL_WIDTH", "make_console", "print_condylar_loads", "print_result",
-           "rotation_lines"]
+           "reaction_table", "rotation_lines"]
 
 #: Console width (characters) when the output is not a terminal: wide enough that no table is
 #: ever shrunk or truncated (rich pads nothing to this width).
@@ -36,6 +36,18 @@ def make_console(width: int | None = None, *, stderr: bool = False) -> Console:
     return con
 
 
+def reaction_table(res: Result) -> Table:
+    """The support reactions and loads of a result (N, model frame) as one table."""
+    r = Table(box=None, header_style="bold")
+    for col in ("support", "Rx N", "Ry N", "Rz N", "|R| N"):
+        r.add_column(col, justify="left" if col == "support" else "right")
+    for name, v in zip(res.support_names, res.reactions, strict=True):
+        r.add_row(name, *(f"{x:9.2f}" for x in v), f"{np.linalg.norm(v):9.2f}")
+    for name, v in zip(res.load_names, res.load_vectors, strict=True):
+        r.add_row(f"load {name}", *(f"{x:9.2f}" for x in v), f"{np.linalg.norm(v):9.2f}")
+    return r
+
+
 def print_result(res: Result, model: Model, console: Console | None = None, *,
                  fmax=None) -> None:
     """Print a :class:`Result` as tables: muscles, reactions, loads, diagnostics.
@@ -56,10 +68,13 @@ def print_result(res: Result, model: Model, console: Console | None = None, *,
               else np.array([model.muscles[n].fmax for n in res.muscle_names]))
     roles = model.muscle_roles()
     plan = {k: v for k, v in res.plan.items() if v}
+    pose = {k: v for k, v in res.pose.items() if v}
     title = (f"{printable(model.name or 'model')} | criterion {printable(res.criterion)} | "
              f"status {res.status}")
     if plan:
         title += " | plan " + ", ".join(f"{k}={v:g}" for k, v in plan.items())
+    if pose:
+        title += " | pose " + ", ".join(f"{k}={v:g}" for k, v in pose.items())
     con.print(title, style="bold", markup=False, highlight=False)
     if res.status in ("infeasible", "solver_error", "iteration_limit"):
         con.print(printable(res.message), markup=False)
@@ -73,13 +88,7 @@ def print_result(res: Result, model: Model, console: Console | None = None, *,
         t.add_row(name, roles[name], f"{f:10.2f}", f"{f / fm:6.3f}")
     t.add_row("total", "", f"{float(np.sum(res.x)):10.2f}", "")
     con.print(t)
-    r = Table(box=None, header_style="bold")
-    for col in ("support", "Rx N", "Ry N", "Rz N", "|R| N"):
-        r.add_column(col, justify="left" if col == "support" else "right")
-    for name, v in zip(res.support_names, res.reactions, strict=True):
-        r.add_row(name, *(f"{x:9.2f}" for x in v), f"{np.linalg.norm(v):9.2f}")
-    for name, v in zip(res.load_names, res.load_vectors, strict=True):
-        r.add_row(f"load {name}", *(f"{x:9.2f}" for x in v), f"{np.linalg.norm(v):9.2f}")
+    r = reaction_table(res)
     con.print(r)
     if res.condylar_loads is not None:
         print_condylar_loads(res.condylar_loads, con)

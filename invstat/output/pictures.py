@@ -28,7 +28,9 @@ from invstat.mesh import mesh as meshmod
 from invstat.model.model import load_model
 from invstat.output.labels import LabelSpec, place_labels
 from invstat.output.raster import rasterise
-from invstat.statics.plan import transform_points, validate_plan
+from invstat.statics.equilibrium import equilibrium
+from invstat.statics.plan import validate_plan
+from invstat.statics.pose import validate_pose
 from invstat.text import for_figure
 
 #: Resolution limits of a figure (dots per inch): a 16 x 10 inch figure at 1200 dpi is already
@@ -90,7 +92,8 @@ def _abbreviation(name: str) -> str:
 
 def render(model, *, plan: Mapping[str, float] | None = None, criterion: str = "spring",
            options: Mapping[str, Any] | None = None, out: str | Path | None = None,
-           mesh=None, dpi: int = 150, params: Mapping[str, float] | None = None):
+           mesh=None, dpi: int = 150, params: Mapping[str, float] | None = None,
+           pose: Mapping[str, float] | None = None):
     """Draw the model in the lateral, frontal and top views.
 
     Parameters
@@ -102,6 +105,9 @@ def render(model, *, plan: Mapping[str, float] | None = None, criterion: str = "
         pre-operative lines dotted grey).
     criterion : str
         Criterion for the muscle forces (:func:`invstat.solve`).
+    pose : mapping, optional
+        Jaw pose (``open`` deg, ``glide`` mm, ``gape`` mm): the whole mandible (after the plan)
+        is drawn in it, with the closed (unposed) mandible in grey behind.
     options : mapping, optional
         Criterion options.
     out : path, optional
@@ -147,19 +153,23 @@ def render(model, *, plan: Mapping[str, float] | None = None, criterion: str = "
 
     model = load_model(model)
     values = validate_plan(plan, model)
-    operated = any(v != 0.0 for v in values.values())
+    posed = validate_pose(pose, model)
+    planned = any(v != 0.0 for v in values.values())
+    operated = planned or any(v != 0.0 for v in posed.values())
     surface = meshmod.load_mesh(model) if mesh is None else mesh
     segments = meshmod.split_mesh(surface, model)
-    post = meshmod.displace(segments, model, values) if operated else segments
-    res = solve(model, criterion, plan=values, params=params, options=options)
+    post = meshmod.displace(segments, model, values, posed) if operated else segments
+    res = solve(model, criterion, plan=values, params=params, options=options, pose=posed)
     res0 = solve(model, criterion, params=params, options=options) if operated else res
+    eq = equilibrium(model)
+    p_moved = eq.parameter_vector(values, pose=posed)
     forces = res.muscle_forces
     fmax = max(max(abs(f) for f in forces.values()), 1e-9)
     cmap = colormaps["plasma"]
     norm = Normalize(0.0, fmax)
 
     def moved(seg, p):
-        return transform_points(model, values, seg, p)[0] if operated else np.asarray(p, float)
+        return eq.move_points(p_moved, seg, p)[0] if operated else np.asarray(p, float)
 
     lines3 = {name: (moved(m.segment, m.insertion), np.asarray(m.origin, float))
               for name, m in model.muscles.items()}
@@ -270,15 +280,18 @@ def render(model, *, plan: Mapping[str, float] | None = None, criterion: str = "
                 Line2D([], [], marker="o", ls="", color="k", mfc="white", ms=4,
                        label="insertion behind the bone")]
     if operated:
-        handles += [Patch(color=PREOP_COLOUR, alpha=0.5, label="pre-operative"),
-                    Line2D([], [], color="0.35", ls=":", lw=0.8, label="pre-op muscle line")]
+        handles += [Patch(color=PREOP_COLOUR, alpha=0.5,
+                          label="pre-operative" if planned else "closed (unposed)"),
+                    Line2D([], [], color="0.35", ls=":", lw=0.8,
+                           label="pre-op muscle line" if planned else "closed muscle line")]
     fig.legend(handles=handles, loc="lower center", ncol=len(handles), frameon=False,
                fontsize=9)
-    plan_txt = ", ".join(f"{k} = {v:g}" for k, v in values.items() if v) or "pre-operative"
+    plan_txt = ", ".join(f"{k} = {v:g}" for k, v in (*values.items(), *posed.items()) if v) \
+        or "pre-operative"
     total0 = sum(res0.muscle_forces.values())
     total = sum(forces.values())
     title = (f"{for_figure(model.name)}: {plan_txt}; total muscle force {total:.0f} N"
-             + (f" (pre-op {total0:.0f} N)" if operated else "")
+             + (f" ({'pre-op' if planned else 'closed'} {total0:.0f} N)" if operated else "")
              + f"; status {res.status}")
     fig.suptitle(title, fontsize=12)
     engine = fig.get_layout_engine()

@@ -336,6 +336,10 @@ def personalise(mesh: str | Path, *, out: str | Path | None = None,
     for name, m in tm.muscles.items():
         data["muscles"][name]["insertion"] = W(m.insertion)[0].tolist()
         data["muscles"][name]["origin"] = np.asarray(origin_of(name, m.origin)).tolist()
+        if m.optimal_length is not None:  # the template's ratio to its closed length, kept
+            length = float(np.linalg.norm(np.subtract(data["muscles"][name]["origin"],
+                                                      data["muscles"][name]["insertion"])))
+            data["muscles"][name]["optimal_length"] = m.optimal_length * length / m.line_length
     if "proximal_right" in tm.segments and "proximal_left" in tm.segments:
         data["split"] = _carried_split(tm, W, frame)
         _separate_sagittal(tm, data, str(patient.path))

@@ -13,9 +13,15 @@ Common options (every optimisation criterion takes them)
 --------------------------------------------------------
 upper_bounds : bool, default False
     Add ``F_i <= Fmax_i = max_stress_i * pcsa_i``.
+force_length : bool, default False
+    Scale ``Fmax`` (upper bounds and activations) by the active force-length curve at each
+    muscle's posed length, for the muscles with an ``optimal_length``
+    (:mod:`invstat.statics.pose`).
 unilateral : "model", bool, default "model"
     Supports that may only push along each of their directions (``r_kj >= 0``): as the model
-    file says (``unilateral = true`` in ``[supports.*]``), every support (true) or none (false).
+    file says (``unilateral = true`` in ``[supports.*]``; the joint normal of a
+    ``kind = "eminence"`` support), every support direction (true; the mediolateral guide of an
+    eminence support stays two-sided) or none (false).
 friction : float or {support: mu}, default {}
     A Coulomb friction cone ``|R_t| <= mu R_n`` at a support (second-order cone). The normal
     ``n`` is the model's *inferior* direction (``-superior`` of ``[frame]``, turned with the
@@ -68,6 +74,9 @@ _FRICTION = Interval(float, 0, None)
 COMMON_OPTIONS: tuple[Option, ...] = (
     Option("upper_bounds", False, Boolean(),
            doc="add the upper bounds F <= Fmax = max_stress * pcsa"),
+    Option("force_length", False, Boolean(),
+           doc="scale Fmax by the active force-length curve at the posed muscle length "
+               "(muscles with optimal_length)"),
     Option("unilateral", "model", AnyOf(StrOptions("model"), Boolean(),
                                          description='"model", true or false'),
            doc="supports push only (r >= 0): as in the model file, all, or none"),
@@ -321,8 +330,10 @@ class Builder:
         Reaction scalars (``eq.support_columns`` order), N, when the formulation keeps them.
     """
 
-    def __init__(self, eq, *, reactions: bool, criterion: str = "this criterion"):
+    def __init__(self, eq, *, reactions: bool, criterion: str = "this criterion",
+                 force_length: bool = False):
         self.eq = eq
+        self.force_length = bool(force_length)
         self.criterion = criterion
         self.p = eq.p
         n, m = eq.n_muscles, eq.n_reactions
@@ -341,8 +352,9 @@ class Builder:
 
     @property
     def fmax(self):
-        """(n,) SX, N: ``max_stress * pcsa``."""
-        return self.eq.fmax
+        """(n,) SX, N: ``max_stress * pcsa`` (times the active force-length factor at the posed
+        length when the criterion's ``force_length`` option is on)."""
+        return self.eq.fmax_active if self.force_length else self.eq.fmax
 
     @property
     def stiffness(self):
@@ -357,6 +369,17 @@ class Builder:
                 key="stiffness")
         return self.eq.stiffness
 
+    def springs(self, *, slack_allowed: bool = True) -> tuple[list[int], list[int]]:
+        """``(stiff, slack)``: indices of the muscles with and without a ``stiffness``.
+
+        Raises :class:`ModelFileError` when no muscle has one, or (``slack_allowed=False``)
+        when any lacks one."""
+        slack = [i for i, m in enumerate(self.eq.model.muscles.values()) if m.stiffness is None]
+        if len(slack) == self.eq.n_muscles or (slack and not slack_allowed):
+            self.stiffness  # noqa: B018 - raises, naming the muscles
+        stiff = [i for i in range(self.eq.n_muscles) if i not in slack]
+        return stiff, slack
+
     def reaction_vectors(self) -> dict[str, Any]:
         """``{support: (3,) SX}``: the reaction force each support exerts, N, model frame.
 
@@ -364,12 +387,8 @@ class Builder:
         """
         if self.r is None:
             raise RuntimeError("reaction_vectors() needs needs_reactions = True on the criterion")
-        out = {name: ca.SX.zeros(3) for name in self.eq.model.supports}
-        for j, (name, d) in enumerate(self.eq.support_columns):
-            s = self.eq.model.supports[name]
-            R = self.eq.motions[s.segment][0]
-            out[name] = out[name] + self.r[j] * (R @ ca.DM(s.directions[d]))
-        return out
+        _, comps = self.eq.support_vector_expression(self.r)
+        return {name: comps[3 * i:3 * i + 3] for i, name in enumerate(self.eq.model.supports)}
 
     # -- adding things --------------------------------------------------------------------
     def add_variable(self, name: str, x0=1.0):
@@ -420,3 +439,24 @@ def _check_objective(criterion: str, f, x, p):
                         f"decision variables or parameters: {', '.join(free)}; create extra "
                         "variables with b.add_variable(name)")
     return f
+
+
+def unilateral_columns(eq, option="model") -> list[int]:
+    """Columns of ``eq.A_R`` whose reaction may only push (``r >= 0``).
+
+    ``option`` is the ``unilateral`` option: ``"model"`` as the file says
+    (:attr:`invstat.model.Support.pushes_only`), true for every direction (the mediolateral
+    guide of an eminence support stays two-sided), false for none.
+    """
+    out = []
+    for j, (name, d) in enumerate(eq.support_columns):
+        s = eq.model.supports[name]
+        if option == "model":
+            if s.pushes_only[d]:
+                out.append(j)
+        elif option and (s.kind == "ball" or d == 0):
+            out.append(j)
+    return out
+
+
+__all__ += ["unilateral_columns"]

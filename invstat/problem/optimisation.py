@@ -30,7 +30,7 @@ from invstat.problem.backends import select_backend
 from invstat.problem.compile import compile_problem
 from invstat.problem.compiled_optimisation import CompiledOptimisation
 from invstat.problem.criterion import Criterion, Option
-from invstat.problem.formulation import COMMON_OPTIONS, Builder, Formulation
+from invstat.problem.formulation import COMMON_OPTIONS, Builder, Formulation, unilateral_columns
 
 __all__ = ["OptimisationCriterion"]
 
@@ -61,12 +61,10 @@ class OptimisationCriterion(Criterion):
         return bool(self.needs_reactions)
 
     # -- the options ---------------------------------------------------------------------
-    def unilateral_supports(self, eq) -> list[str]:
-        """The supports the ``unilateral`` option makes push-only on ``eq``'s model."""
-        u = self.params["unilateral"]
-        if u == "model":
-            return [n for n, s in eq.model.supports.items() if s.unilateral]
-        return list(eq.model.supports) if u else []
+    def unilateral_columns(self, eq) -> list[int]:
+        """Columns of ``eq.A_R`` whose reaction may only push under the ``unilateral`` option
+        (:func:`~invstat.problem.formulation.unilateral_columns`)."""
+        return unilateral_columns(eq, self.params["unilateral"])
 
     def friction_coefficients(self, eq) -> dict[str, float]:
         """``{support: mu}`` of the ``friction`` option on ``eq``'s model.
@@ -91,10 +89,11 @@ class OptimisationCriterion(Criterion):
     def formulate(self, eq) -> Formulation:
         """The :class:`~invstat.problem.formulation.Formulation` of this criterion on ``eq``
         (a new one each call; the compiled problem keeps the one it was built from)."""
-        unilateral = self.unilateral_supports(eq)
+        unilateral = self.unilateral_columns(eq)
         friction = self.friction_coefficients(eq)
         keep_r = bool(unilateral or friction or self.uses_reactions())
-        b = Builder(eq, reactions=keep_r, criterion=f"criterion {self.name!r}")
+        b = Builder(eq, reactions=keep_r, criterion=f"criterion {self.name!r}",
+                    force_length=self.params["force_length"])
         muscles = tuple(eq.model.muscles)
         if keep_r:
             b.add("zero", eq.A_F @ b.F + eq.A_R @ b.r + eq.w, "equilibrium",
@@ -104,19 +103,18 @@ class OptimisationCriterion(Criterion):
                   tuple(f"motion {i}" for i in range(eq.k)))
         b.add("nonneg", b.F, "tension", muscles)
         if self.params["upper_bounds"]:
-            b.add("nonneg", eq.fmax - b.F, "upper_bounds", muscles)
+            b.add("nonneg", b.fmax - b.F, "upper_bounds", muscles)
         if unilateral:
             r = b.r
             assert r is not None  # kept: unilateral supports need the reactions
-            idx = [j for j, (s, _) in enumerate(eq.support_columns) if s in unilateral]
+            idx = unilateral
             b.add("nonneg", ca.vertcat(*[r[j] for j in idx]), "unilateral",
                   tuple(f"{eq.support_columns[j][0]}[{eq.support_columns[j][1]}]" for j in idx))
         if friction:
             vecs = b.reaction_vectors()
             sup = -np.asarray(eq.model.frame.superior, float)  # inferior: the normal
             for name, mu in friction.items():
-                seg = eq.model.supports[name].segment
-                Rm = eq.motions[seg][0]
+                Rm = eq.support_rotation[name]
                 nrm = Rm @ ca.DM(sup)
                 t1, t2 = _tangent_basis(sup)
                 R = vecs[name]

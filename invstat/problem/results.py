@@ -70,16 +70,17 @@ def result_from_forces(eq, p, forces, *, criterion: str, status: str = "optimal"
         status = "optimal_inaccurate"
         message = (f"{message} " if message else "") + st.message(
             "residual", residual=residual, tolerance=tol.EQUILIBRIUM_RTOL)
-    # the plan part of p: the entries whose names are not dotted model-parameter names
-    plan = {k: float(v) for k, v in zip(eq.p_names, p, strict=True) if "." not in k}
     fields["warnings"] = (*fields.get("warnings", ()),
                           *force_limit_warnings(tuple(eq.model.muscles), F,
                                                 eq.numeric(p).fmax))
     if finite and "condylar_loads" not in fields:
         split = reaction_split or ("minimum_norm" if reaction_scalars is None else "solver")
+        if split == "solver" and eq.column_shares and eq.n_reactions <= eq.rank:
+            split = "minimum_norm"  # only a shared guide is indeterminate: split equally
         fields["condylar_loads"] = eq.condylar_loads(p, R, split=split)
     return Result(criterion=criterion, status=status, message=message, x=F,
                   muscle_names=tuple(eq.model.muscles), reactions=R,
                   support_names=tuple(eq.model.supports), load_vectors=loads,
                   load_names=tuple(eq.model.loads), residual=residual,
-                  indeterminate=eq.indeterminacy(), plan=plan, **fields)
+                  indeterminate=eq.indeterminacy(), plan=eq.plan_of(p), pose=eq.pose_of(p),
+                  **fields)

@@ -29,6 +29,7 @@ from invstat import status as st
 from invstat import tolerances as tol
 from invstat.errors import InvstatError, MechanismError, PlanError
 from invstat.statics.plan import PLAN_KEYS
+from invstat.statics.pose import POSE_KEYS
 
 if TYPE_CHECKING:  # pragma: no cover
     from invstat.statics.equilibrium import Equilibrium
@@ -38,16 +39,20 @@ __all__ = ["check", "check_geometry", "check_mechanism", "describe_change", "rej
 
 
 def describe_change(eq: Equilibrium, p) -> str:
-    """``"the plan dtr=5, drot=-2"`` / ``"the parameter values ..."`` for error messages."""
+    """``"the plan dtr=5, drot=-2"`` / ``"the pose open=10"`` / ``"the parameter values ..."``
+    for error messages."""
     p = np.asarray(p, float)
     changed = [(n, float(v)) for n, v, v0 in zip(eq.p_names, p, eq.p0, strict=True) if v != v0]
     if not changed:
         return "the model's nominal geometry"
     plan = [f"{n}={v:g}" for n, v in changed if n in PLAN_KEYS]
-    other = [f"{n}={v:g}" for n, v in changed if n not in PLAN_KEYS]
+    pose = [f"{n}={v:g}" for n, v in changed if n in POSE_KEYS]
+    other = [f"{n}={v:g}" for n, v in changed if n not in PLAN_KEYS and n not in POSE_KEYS]
     parts = []
     if plan:
         parts.append("the plan " + ", ".join(plan))
+    if pose:
+        parts.append("the pose " + ", ".join(pose))
     if other:
         parts.append("the parameter values " + ", ".join(other[:4])
                      + (", ..." if len(other) > 4 else ""))

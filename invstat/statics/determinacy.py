@@ -54,14 +54,21 @@ def null_directions(eq, p) -> dict[str, np.ndarray]:
     s = eq.numeric(p)
     m = s.A_R.shape[1]
     d = m - eq.rank
-    out = {name: np.zeros((3, max(d, 0))) for name in eq.model.supports}
-    if d <= 0:
-        return out
-    _, _, vt = np.linalg.svd(s.A_R)
-    Z = vt[eq.rank:].T
-    for j in range(d):
-        for name, v in eq.support_vectors(Z[:, j], p).items():
-            out[name][:, j] = v
+    # a reaction shared by several supports (the mediolateral guides of eminence supports on
+    # one line, :attr:`Equilibrium.column_shares`): equal and opposite parts of it
+    shared = [(share[0], share[k], eq.model.supports[share[0]].directions[j])
+              for (_, j), share in eq.column_shares.items() for k in range(1, len(share))]
+    out = {name: np.zeros((3, max(d, 0) + len(shared))) for name in eq.model.supports}
+    if d > 0:
+        _, _, vt = np.linalg.svd(s.A_R)
+        Z = vt[eq.rank:].T
+        for j in range(d):
+            for name, v in eq.support_vectors(Z[:, j], p).items():
+                out[name][:, j] = v
+    for i, (a, b, direction) in enumerate(shared):
+        u = np.asarray(direction, float) / np.sqrt(2.0)
+        out[a][:, max(d, 0) + i] = u
+        out[b][:, max(d, 0) + i] = -u
     return out
 
 
@@ -146,7 +153,9 @@ def split_of_solution(eq, form, x, p) -> str:
     s = eq.numeric(p)
     m = s.A_R.shape[1]
     if m <= eq.rank:
-        return "criterion"
+        # a shared guide reaction (eminence supports on one line) is split equally: the
+        # minimum-norm split, whatever the criterion
+        return "minimum_norm" if eq.column_shares else "criterion"
     _, _, vt = np.linalg.svd(s.A_R)
     Z = vt[eq.rank:].T
     fun, kinds = _split_function(form)

@@ -142,12 +142,14 @@ def single_displacements(keys: Sequence[str] = PLAN_KEYS,
         every plan key (mm, degrees). For the default arguments: 81 rows (the paper's 80
         single displacements plus the preoperative state).
     """
-    grid = dict(SWEEP_GRID if grid is None else grid)
-    rows, names, params, values = [{}], ["S0"], ["S0"], [0.0]
+    grid_: dict[str, Sequence[float]] = {k: list(v) for k, v in
+                                         (SWEEP_GRID if grid is None else grid).items()}
+    rows: list[dict[str, float]] = [{}]
+    names, params, values = ["S0"], ["S0"], [0.0]
     for key in keys:
         if key not in PLAN_KEYS:
             validate_plan({key: 0.0})  # raises with the list of valid keys
-        for v in grid[key]:
+        for v in grid_[key]:
             v = float(v)
             if v == 0.0:
                 continue

@@ -92,7 +92,8 @@ def _base_name(name: str) -> str:
     return name
 
 
-def read_targets(source: str | Path | Mapping[str, float], model: Model) -> dict[str, float]:
+def read_targets(source: str | Path | Mapping[str, float], model: Model, *,
+                 slack: bool = False) -> dict[str, float]:
     """Target muscle forces ``{muscle name: N}`` from a mapping or a CSV file.
 
     Two CSV layouts are accepted (``#`` lines are comments):
@@ -102,11 +103,14 @@ def read_targets(source: str | Path | Mapping[str, float], model: Model) -> dict
       (``superficial_masseter``), assigned by the bite side (working = bite side).
 
     ``source`` may also be a bundled table name: ``table1`` / ``korioth_hannam_1994``.
+    With ``slack``, a muscle without a target may be one without a stiffness (it is left
+    slack, e.g. the jaw openers of ``dynjaw24``).
 
     Raises
     ------
     ModelFileError
-        Unreadable file, unknown muscle, non-positive force, or a muscle without a target.
+        Unreadable file, unknown muscle, non-positive force, or a muscle without a target (with
+        ``slack``: one that has a stiffness).
     """
     if isinstance(source, Mapping):
         targets = {str(k): float(v) for k, v in source.items()}
@@ -133,9 +137,12 @@ def read_targets(source: str | Path | Mapping[str, float], model: Model) -> dict
         if not (math.isfinite(value) and value > 0):
             raise ModelFileError(f"target force must be a finite number > 0, got {value!r}",
                                  file=label, key=name)
-    missing = [n for n in model.muscles if n not in targets]
+    missing = [n for n in model.muscles if n not in targets
+               and not (slack and model.muscles[n].stiffness is None)]
     if missing:
-        raise ModelFileError(f"no target force for {', '.join(missing)}", file=label)
+        why = (" (a muscle without a target must have no stiffness: it is then left slack, "
+               "carrying no force under spring)" if slack else "")
+        raise ModelFileError(f"no target force for {', '.join(missing)}{why}", file=label)
     return targets
 
 
@@ -206,7 +213,11 @@ def calibrate(model: str | Path | Model, targets: str | Path | Mapping[str, floa
         Bad targets.
     """
     m = load_model(model)
-    T = read_targets(targets, m)
+    T = read_targets(targets, m, slack=True)
+    # muscles without a target (and without a stiffness) stay slack: no force, no stiffness
+    slack = [n for n in m.muscles if n not in T]
+    if len(slack) == len(m.muscles):
+        raise ModelFileError("no muscle has a target force", file=str(targets))
     if not m.loads:
         raise OptionError("calibration needs a bite load in [loads]")
     if load is None:
@@ -237,7 +248,7 @@ def calibrate(model: str | Path | Model, targets: str | Path | Mapping[str, floa
         c_ref = ref.stiffness if ref.stiffness is not None else 11.00
 
     names = list(m.muscles)
-    Tv = np.array([T[n] for n in names])
+    Tv = np.array([T.get(n, 0.0) for n in names])
     # Step I: the bite point held along the bite direction as one more support
     eq = equilibrium(m)
     s = eq.numeric(eq.p0)
@@ -248,7 +259,7 @@ def calibrate(model: str | Path | Model, targets: str | Path | Mapping[str, floa
     A = np.column_stack([s.A_R, bite_col])
     rhs = -(s.A_F @ Tv + other_w)
     sol, *_ = np.linalg.lstsq(A, rhs, rcond=None)
-    res = np.linalg.norm(A @ sol - rhs) / max(np.linalg.norm(s.A_F @ Tv), 1.0)
+    res = float(np.linalg.norm(A @ sol - rhs)) / max(float(np.linalg.norm(s.A_F @ Tv)), 1.0)
     if res > 1e-9:
         raise OptionError(f"Step I: the supports and a bite along {load!r} cannot balance the "
                           f"target forces (relative residual {res:.2e})")
@@ -271,12 +282,12 @@ def calibrate(model: str | Path | Model, targets: str | Path | Mapping[str, floa
         raise OptionError(f"reference muscle {reference!r} has no moment arm about the hinge")
     z = -(T[reference] / c_ref) / g[iref]  # elongation e_i = -g_i z
     e = -g * z
-    bad = [n for n, ei in zip(names, e, strict=True) if not ei > 0]
+    bad = [n for n, ei in zip(names, e, strict=True) if not ei > 0 and n in T]
     if bad:
         raise OptionError(f"Step II: these muscles would be shortened by the bite, so no positive "
                           f"stiffness gives their target force: {', '.join(bad)}")
-    c = Tv / e
-    stiff = dict(zip(names, c.tolist(), strict=True))
+    c = np.where(Tv > 0, Tv / np.where(e > 0, e, 1.0), 0.0)
+    stiff = {n: float(ci) for n, ci in zip(names, c, strict=True) if n in T}
     stiff[reference] = c_ref
     m3 = m2.with_parameters({f"muscles.{n}.stiffness": v for n, v in stiff.items()})
     check = solve(m3, "spring")
@@ -284,7 +295,7 @@ def calibrate(model: str | Path | Model, targets: str | Path | Mapping[str, floa
     theta = float(check.info.get("hinge_opening_deg", check.info["rotation_angle_deg"]))
     return Calibration(stiffness=MappingProxyType(stiff), targets=MappingProxyType(T),
                        bite_force=B, rotation_deg=theta,
-                       elongation_mm=MappingProxyType(dict(zip(names, (Tv / c).tolist(),
+                       elongation_mm=MappingProxyType(dict(zip(names, e.tolist(),
                                                                strict=True))),
                        reference=reference, reference_stiffness=c_ref, load=load, model=m3,
                        check_max_error_N=err)

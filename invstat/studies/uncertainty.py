@@ -199,7 +199,7 @@ def _candidates(eq: Equilibrium) -> list[str]:
         except PlanError:
             continue
         keys.append(k)
-    return keys + list(eq.p_names[len(PLAN_KEYS):])
+    return keys + list(eq.p_names[eq.n_fixed:])  # (after the plan and pose keys)
 
 
 def _parse_sd(key: str, value, nominal: float, name: str) -> float:

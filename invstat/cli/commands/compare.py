@@ -14,8 +14,10 @@ from invstat.cli.app import (
     add_option_argument,
     add_param_argument,
     add_plan_argument,
+    add_pose_argument,
     add_width_argument,
     parse_assignments,
+    parse_pose,
     report_warnings,
 )
 from invstat.errors import OptionError
@@ -36,6 +38,7 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--criteria", default=DEFAULT,
                    help=f"comma-separated registered criteria (default: {DEFAULT})")
     add_plan_argument(p)
+    add_pose_argument(p)
     add_param_argument(p)
     add_option_argument(p)
     p.epilog = ("--option KEY=VALUE goes to every compared criterion that has option KEY; "
@@ -78,7 +81,7 @@ def run(args) -> int:
     params = parse_assignments(args.param, "param", numeric=True)
     options = parse_assignments(args.option, "option")
     cmp = compare(args.model, criteria, plan=plan, params=params, options=options,
-                  skip_inapplicable=True)
+                  skip_inapplicable=True, pose=parse_pose(args))
     if not cmp.results:
         for c, why in cmp.skipped.items():
             sys.stderr.write(f"invstat: {c}: {why}\n")

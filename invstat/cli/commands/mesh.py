@@ -1,5 +1,6 @@
-"""``invstat mesh MODEL [--plan K=V] [--out post.stl] [--segments]``: check the mandible mesh,
-split it and write the (post-operative) mandible as one closed body, or its segments."""
+"""``invstat mesh MODEL [--plan K=V] [--pose K=V] [--out post.stl] [--segments]``: check the
+mandible mesh, split it and write the (post-operative, posed) mandible as one closed body, or its
+segments."""
 
 from __future__ import annotations
 
@@ -10,14 +11,17 @@ from rich.table import Table
 from invstat.cli.app import (
     add_model_argument,
     add_plan_argument,
+    add_pose_argument,
     add_width_argument,
     parse_assignments,
+    parse_pose,
 )
 from invstat.errors import OptionError
 from invstat.mesh import mesh as M
 from invstat.model.model import load_model
 from invstat.output.console import make_console
 from invstat.statics.plan import validate_plan
+from invstat.statics.pose import validate_pose
 from invstat.text import printable
 
 HELP = ("check the mandible mesh against the model, split it into the BSSO segments, report "
@@ -28,6 +32,7 @@ HELP = ("check the mandible mesh against the model, split it into the BSSO segme
 def configure(p: argparse.ArgumentParser) -> None:
     add_model_argument(p)
     add_plan_argument(p)
+    add_pose_argument(p)
     p.add_argument("--out", "-O", help="write the mandible to this file: .stl, .ply or .obj; "
                                        "one closed body (without a plan the mesh itself, with "
                                        "a plan the boolean union of the displaced segments)")
@@ -43,6 +48,7 @@ def configure(p: argparse.ArgumentParser) -> None:
 def run(args) -> int:
     model = load_model(args.model)
     plan = validate_plan(parse_assignments(args.plan, "plan", numeric=True), model)
+    pose = validate_pose(parse_pose(args), model)
     if args.out:  # fail on a bad extension before the work
         ext = args.out.rsplit(".", 1)[-1].lower()
         if ext not in M.MESH_FORMATS:
@@ -66,7 +72,7 @@ def run(args) -> int:
         t.add_row(p.name, p.kind, p.segment, split_of[p.name], f"{p.distance:.2f}",
                   "yes" if p.inside else "no", "yes" if p.ok else "[red]NO[/red]")
     console.print(t)
-    moved = M.displace(segments, model, plan)
+    moved = M.displace(segments, model, plan, pose)
     t = Table(title="segments")
     for col in ("segment", "volume cm^3", "centroid shift mm"):
         t.add_column(col)

@@ -16,8 +16,10 @@ from invstat.cli.app import (
     add_option_argument,
     add_param_argument,
     add_plan_argument,
+    add_pose_argument,
     add_width_argument,
     parse_assignments,
+    parse_pose,
 )
 from invstat.condylar import QUANTITIES
 from invstat.derivatives.sensitivity import sensitivity
@@ -35,11 +37,13 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="registered criterion (see `invstat criteria`); default: spring")
     p.add_argument("--wrt", "--params", "-p", dest="wrt", default=None, metavar="KEY,KEY",
                    help="comma-separated parameters to differentiate with respect to: plan keys "
-                        "(dtr, drot, yaw_right, ...) and model parameters by dotted name "
-                        "(muscles.NAME.insertion.y, muscles.NAME.stiffness, "
-                        "loads.NAME.magnitude, ...; every name with its unit: `invstat params "
-                        "MODEL`); default: every plan key the model supports")
+                        "(dtr, drot, yaw_right, ...), pose keys (open, glide, gape) and model "
+                        "parameters by dotted name (muscles.NAME.insertion.y, "
+                        "muscles.NAME.stiffness, loads.NAME.magnitude, ...; every name with its "
+                        "unit: `invstat params MODEL`); default: every plan key the model "
+                        "supports")
     add_plan_argument(p)
+    add_pose_argument(p)
     add_param_argument(p, "--set", what="model-parameter value at the point of "
                                          "differentiation (also --set)")
     add_option_argument(p)
@@ -72,7 +76,7 @@ def run(args) -> int:
                             f"(got {given[0]!r}); set a value at the point with --param "
                             "NAME=VALUE")
     s = sensitivity(args.model, args.criterion, plan=plan, params=params, values=values,
-                    hessian=args.hessian, options=options)
+                    hessian=args.hessian, options=options, pose=parse_pose(args))
     data = s.to_dict(elasticity=args.elasticity)
     if args.out:
         with output_folder(Path(args.out)) as out:  # the files as one set
@@ -99,6 +103,9 @@ def _print(s, args) -> None:
     title = f"d(force)/d(parameter) | criterion {s.criterion} | method {s.method}"
     if plan:
         title += " | plan " + ", ".join(f"{k}={v:g}" for k, v in plan.items())
+    pose = {k: v for k, v in s.pose.items() if v}
+    if pose:
+        title += " | pose " + ", ".join(f"{k}={v:g}" for k, v in pose.items())
     con.print(title, style="bold", highlight=False, markup=False)
     names = list(s.muscle_names) + list(s.reaction_names)
     F = np.concatenate([s.forces, s.reactions])

@@ -1,4 +1,4 @@
-"""``invstat show MODEL [--plan K=V] [--criterion NAME] --out fig.png``."""
+"""``invstat show MODEL [--plan K=V] [--pose K=V] [--criterion NAME] --out fig.png``."""
 
 from __future__ import annotations
 
@@ -10,13 +10,16 @@ from invstat.cli.app import (
     add_option_argument,
     add_param_argument,
     add_plan_argument,
+    add_pose_argument,
     parse_assignments,
+    parse_pose,
 )
 from invstat.errors import OptionError
 from invstat.output.pictures import MAX_DPI, MIN_DPI, render
 
-HELP = ("picture of the model: segments, muscle lines coloured and scaled by force, supports and "
-        "bite force in lateral, frontal and top views (pre/post-op overlay with --plan)")
+HELP = ("picture of the model: segments, muscle lines coloured and scaled by force, supports "
+        "and bite force in lateral, frontal and top views (pre/post-op overlay with --plan, "
+        "closed/open with --pose)")
 
 
 def configure(p: argparse.ArgumentParser) -> None:
@@ -25,6 +28,7 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="criterion for the muscle forces (see `invstat criteria`); default: "
                         "spring")
     add_plan_argument(p)
+    add_pose_argument(p)
     add_param_argument(p)
     add_option_argument(p)
     p.add_argument("--out", "-O", required=True,
@@ -46,6 +50,6 @@ def run(args) -> int:
     params = parse_assignments(args.param, "param", numeric=True)
     options = parse_assignments(args.option, "option")
     render(args.model, plan=plan, criterion=args.criterion, options=options, out=args.out,
-           dpi=args.dpi, params=params)
+           dpi=args.dpi, params=params, pose=parse_pose(args))
     sys.stdout.write(f"wrote {args.out}\n")
     return 0

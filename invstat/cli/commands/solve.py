@@ -1,5 +1,5 @@
-"""``invstat solve MODEL [--criterion NAME] [--plan K=V] [--param NAME=VALUE] [--option K=V]
-[--json]``."""
+"""``invstat solve MODEL [--criterion NAME] [--plan K=V] [--pose K=V] [--param NAME=VALUE]
+[--option K=V] [--json]``."""
 
 from __future__ import annotations
 
@@ -13,8 +13,10 @@ from invstat.cli.app import (
     add_option_argument,
     add_param_argument,
     add_plan_argument,
+    add_pose_argument,
     add_width_argument,
     parse_assignments,
+    parse_pose,
     report_warnings,
 )
 from invstat.model.model import load_model
@@ -30,6 +32,7 @@ def configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--criterion", "-c", default="spring",
                    help="registered criterion (see `invstat criteria`); default: spring")
     add_plan_argument(p)
+    add_pose_argument(p)
     add_param_argument(p)
     add_option_argument(p)
     p.add_argument("--json", action="store_true", help="print the JSON output contract")
@@ -41,7 +44,8 @@ def run(args) -> int:
     params = parse_assignments(args.param, "param", numeric=True)
     options = parse_assignments(args.option, "option")
     model = load_model(args.model)  # once: a note on which model was loaded comes once
-    res = solve(model, args.criterion, plan=plan, params=params, options=options)
+    res = solve(model, args.criterion, plan=plan, params=params, options=options,
+                pose=parse_pose(args))
     if args.json:
         sys.stdout.write(json.dumps(res.to_dict(), indent=2) + "\n")
     else:

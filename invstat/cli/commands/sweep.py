@@ -40,8 +40,10 @@ from invstat.cli.app import (
     add_option_argument,
     add_param_argument,
     add_plan_argument,
+    add_pose_argument,
     add_width_argument,
     parse_assignments,
+    parse_pose,
 )
 from invstat.errors import InputError, OptionError, PlanError
 from invstat.io import atomic_path, compression_of
@@ -52,6 +54,7 @@ from invstat.problem.compile import compile_problem
 from invstat.problem.registry import make_criterion
 from invstat.statics.equilibrium import equilibrium
 from invstat.statics.plan import supported_plan_keys
+from invstat.statics.pose import POSE_KEYS, validate_pose
 from invstat.text import printable
 
 HELP = "solve a dense grid of plans (or model parameters) in batch; write CSV or Parquet"
@@ -75,10 +78,12 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="a grid axis, repeatable (the grid is the product of all axes; the "
                         "first varies slowest). SPEC is START:STOP:STEP (STOP included when "
                         "on the step), a comma list v1,v2,... or one value. KEY is a plan key "
-                        "(dtr mm; drot, yaw_right, ... deg) or a model parameter name")
+                        "(dtr mm; drot, yaw_right, ... deg), a pose key (open deg, glide mm, "
+                        "gape mm) or a model parameter name")
     p.add_argument("--criterion", "-c", default="spring",
                    help="registered criterion (see `invstat criteria`); default: spring")
     add_plan_argument(p)
+    add_pose_argument(p)
     add_param_argument(p, what="fixed model-parameter value for every case")
     add_option_argument(p)
     p.add_argument("--jacobian", "-j", metavar="KEYS", default=None,
@@ -333,6 +338,7 @@ def _frame(keys, cases, muscles, out, wrt):
 
 def run(args) -> int:
     plan = parse_assignments(args.plan, "plan", numeric=True)
+    pose = parse_pose(args)
     params = parse_assignments(args.param, "param", numeric=True)
     options = parse_assignments(args.option, "option")
     for flag, value in (("--threads", args.threads), ("--chunk-size", args.chunk_size),
@@ -351,14 +357,21 @@ def run(args) -> int:
         wrt = (supported_plan_keys(model) if args.jacobian.strip() == "all"
                else tuple(w.strip() for w in args.jacobian.split(",") if w.strip()))
     for k in grid.keys:
-        if k in plan or k in params:
-            raise PlanError(f"{k!r} is both a --grid axis and a fixed --plan/--param value")
+        if k in plan or k in params or k in pose:
+            raise PlanError(f"{k!r} is both a --grid axis and a fixed --plan/--pose/--param "
+                            "value")
 
     crit = make_criterion(args.criterion, **options)
     eq = equilibrium(model)
     for k in grid.keys:
         eq.index(k)  # unknown names: the one message that lists what exists
-    base = dict(zip(eq.p_names, eq.parameter_vector(plan, params), strict=True))
+    # pose axes: a key the model can apply, values the pose allows (e.g. 0 <= gape <= max)
+    eq.validate_params([k for k in grid.keys if k in POSE_KEYS])
+    for k, values in zip(grid.keys, grid.values, strict=True):
+        if k in POSE_KEYS:
+            for v in (float(np.min(values)), float(np.max(values))):
+                validate_pose({**pose, k: v}, model)
+    base = dict(zip(eq.p_names, eq.parameter_vector(plan, params, pose), strict=True))
     grid.check(base)
     closed = compile_problem(crit, eq).kind == "closed_form"
     size = args.chunk_size or (COMPILED_CHUNK if closed else LOOP_CHUNK)
@@ -387,7 +400,7 @@ def run(args) -> int:
         task = progress.add_task(escape(printable(f"{crit.name} on {model.name or args.model}")),
                                  total=grid.size)
         gen = iter_batches(model, crit, keys=grid.keys, chunks=grid.checked_chunks(size, base),
-                           n_cases=grid.size, plan=plan, params=params, wrt=wrt,
+                           n_cases=grid.size, plan=plan, params=params, pose=pose, wrt=wrt,
                            chunk_size=size, jit=args.jit, threads=args.threads,
                            scheduler=args.scheduler,
                            progress=lambda done: progress.update(task, completed=done))
