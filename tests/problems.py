@@ -175,7 +175,7 @@ def swap_side(name: str) -> str:
     return name
 
 
-# -- criteria (issue 3) ---------------------------------------------------------------------
+# -- criteria ---------------------------------------------------------------------
 
 def equilibrium_defect(res, model: Model, reactions=None) -> float:
     """|sum of forces and moments on the mandible| of a Result, relative to the load,

@@ -64,7 +64,7 @@ LAYER_EXCEPTIONS: dict[tuple[str, str], str] = {
 #: Known violations, each ``(kind, module, detail)`` with the reason it is still there. Only
 #: the folders being rewritten in this round may appear here; the list is emptied as they are.
 KNOWN: dict[tuple[str, str, str], str] = {
-    # emptied by the one-path refactor (issue 11): problem/, batch/ and derivatives/ go
+    # emptied by the one-path refactor: problem/, batch/ and derivatives/ go
     # through the compiled problem's public methods, with no import inside a function
 }
 

@@ -1,5 +1,5 @@
-"""Bad input is exit 2 with a message naming it, never an internal error (issue 16 items 15,
-16), through the command line and the Python API."""
+"""Bad input is exit 2 with a message naming it, never an internal error, through the command
+line and the Python API."""
 
 from __future__ import annotations
 

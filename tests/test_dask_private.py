@@ -1,5 +1,4 @@
-"""``scheduler="local:N"``: everything on 127.0.0.1, no dashboard, no scratch left (issue 16
-items 11, 12, 15)."""
+"""``scheduler="local:N"``: everything on 127.0.0.1, no dashboard, no scratch left."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Every result whose force exceeds max_stress * pcsa says so (issue 16 item 5)."""
+"""Every result whose force exceeds max_stress * pcsa says so."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """The [landmarks] table, the vocabulary, the CSV format, `invstat landmarks`, landmarks under
-a plan (issue 12)."""
+a plan."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """Mandible meshes: the generated default mesh, the ArtiSynth mesh, the split, plans, export,
-pictures (issue 6)."""
+pictures."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """Names and free text from model files cannot reach sinks that interpret them; bundled names
-are not shadowed by files (issue 16 items 13, 14)."""
+are not shadowed by files."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """Output files: errors name the target, devices and FIFOs are written directly, study folders
-are written as one set, compression by suffix (issue 16 items 7, 8, 9, 10)."""
+are written as one set, compression by suffix."""
 
 from __future__ import annotations
 

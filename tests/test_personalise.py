@@ -1,4 +1,4 @@
-"""Patient-specific models from a mandible mesh (issue 12): synthetic patients with known truth,
+"""Patient-specific models from a mandible mesh: synthetic patients with known truth,
 the real ArtiSynth mesh, the command line, bad meshes."""
 
 from __future__ import annotations

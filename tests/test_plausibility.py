@@ -1,4 +1,4 @@
-"""Per-entity plausibility of a model as a human jaw in mm (issue 16 item 4)."""
+"""Per-entity plausibility of a model as a human jaw in mm."""
 
 from __future__ import annotations
 

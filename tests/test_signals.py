@@ -1,5 +1,5 @@
 """SIGTERM (and SIGINT) while a command writes: exit 143 (130), nothing but the earlier outputs
-left, temporary and JIT folders removed (issue 16 items 6, 9, 11)."""
+left, temporary and JIT folders removed."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""The spring criterion honours unilateral supports (issue 16 item 1)."""
+"""The spring criterion honours unilateral supports."""
 
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """The bundled CT-derived template mandible, the `invstat:` mesh paths, segments in several
 pieces (manifold3d without `compose`), one closed body from `invstat mesh` and invstat's own
-segment files loaded back as [mesh] (issue 12)."""
+segment files loaded back as [mesh]."""
 
 from __future__ import annotations
 
