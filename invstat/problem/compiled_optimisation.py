@@ -47,11 +47,14 @@ from invstat import tolerances as tol
 from invstat.errors import InvstatError, InvstatWarning
 from invstat.problem.backends import (
     IPOPT_WARM_START,
+    ActiveSetProblem,
+    ClarabelProblem,
     IpoptProblem,
     Solution,
     get_backend,
     select_backend,
 )
+from invstat.problem.backends.active_set import FaceSolutions, eligible
 from invstat.problem.cases import CaseChunk, CaseResults
 from invstat.problem.compiled import CompiledProblem
 from invstat.problem.diagnosis import diagnose_infeasible
@@ -59,6 +62,7 @@ from invstat.problem.formulation import Formulation
 from invstat.problem.kkt import KKTFunctions, Polished, polish
 from invstat.problem.results import result_from_forces
 from invstat.problem.uniqueness import (
+    ExactTieBreak,
     TieBreakStage,
     hessian_may_tie,
     may_be_nonunique,
@@ -110,6 +114,17 @@ class CompiledOptimisation(CompiledProblem):
         self.functions = KKTFunctions(form)
         self.tie_break_enabled = (criterion.params.get("tie_break", "min_norm") == "min_norm"
                                   and form.conic)
+        # -- the compiled LP solver (issue 15): exact tie-break for every route of a linear
+        # formulation; under backend="auto" it solves first and Clarabel takes what it does
+        # not certify
+        self.exact_tie_break: ExactTieBreak | None = None
+        self.compiled_lp: ActiveSetProblem | None = None
+        if (self.tie_break_enabled and eligible(form)
+                and isinstance(self.backend_problem, ClarabelProblem)):
+            lp = ActiveSetProblem(form, reference=self.backend_problem)
+            self.exact_tie_break = ExactTieBreak(form, lp)
+            if criterion.params.get("backend", "auto") == "auto":
+                self.compiled_lp = lp
         self._tie: TieBreakStage | None = None
         self._warm: IpoptProblem | None = None
         self._residual: ca.Function | None = None
@@ -147,9 +162,63 @@ class CompiledOptimisation(CompiledProblem):
         return replace(res, solve_time=time.perf_counter() - t0)
 
     def _solve(self, p: np.ndarray) -> Result:
-        with self._lock:
-            sol = self.backend_problem.solve(p)
+        if self.compiled_lp is not None:
+            with self._lock:
+                face, refs = self.compiled_lp.solve_faces(p[:, None])
+            if face.certified[0]:
+                res = self.result_from_face(p, face, 0, ranges=True)
+                if res.status == "optimal":
+                    return res
+            return self.solve_reference(p, refs[0])
+        return self.solve_reference(p)
+
+    def solve_reference(self, p: np.ndarray, sol: Solution | None = None) -> Result:
+        """The reference backend's answer at ``p`` (``sol``: its solution, if already made)."""
+        if sol is None:
+            with self._lock:
+                sol = self.backend_problem.solve(p)
         return self.result_from_solution(p, sol)
+
+    def result_from_face(self, p, face: FaceSolutions, j: int, *, ranges: bool) -> Result:
+        """The :class:`~invstat.Result` of case ``j`` of the compiled LP solver's certified
+        ``face`` at ``p`` (``ranges``: with the force ranges of a tie, as :meth:`solve`)."""
+        assert self.compiled_lp is not None
+        form, eq = self.form, self.eq
+        sol = self.compiled_lp.solution(face, j)
+        x, y = sol.x, sol.multipliers
+        message = st.message("optimal", objective_class=form.objective_class,
+                             solver=self.compiled_lp.solver_name)
+        info = {"objective_class": form.objective_class,
+                "reactions_eliminated": form.eliminated, "native_status": sol.native_status,
+                "active_set": {"strong": int(face.S[j].sum()), "weak": int(face.W[j].sum())}}
+        tie = None
+        nonunique = bool(face.nonunique[j])
+        if face.tied[j]:
+            force_ranges: dict[str, tuple[float, float]] = {}
+            if ranges:
+                assert self.exact_tie_break is not None
+                with self._lock:
+                    lo, hi = self.exact_tie_break.ranges(p, face.S[j])
+                force_ranges = {m: (a, b) for m, a, b in zip(eq.model.muscles, lo, hi,
+                                                             strict=True)}
+                if nonunique:
+                    scale = max(float(np.max(np.abs(x[form.force_index]), initial=0.0)), 1.0)
+                    free = [m for m, a, b in zip(eq.model.muscles, lo, hi, strict=True)
+                            if b - a > tol.NONUNIQUE_RTOL * scale]
+                    message += st.message("nonunique", free=", ".join(free))
+            elif nonunique:
+                message += st.message("nonunique_batch")
+            tie = TieBreak(rule="min_norm", solver=self.compiled_lp.solver_name, applied=True,
+                           force_ranges=force_ranges)
+        F = reported_forces(form, x)[0]
+        r = x[form.reaction_index] if form.reaction_index is not None else None
+        return result_from_forces(
+            eq, p, F, status="optimal", message=message, reaction_scalars=r,
+            reaction_split=split_of_solution(eq, form, x, p), fun=self.objective(x, p),
+            nonunique=nonunique, info=info, criterion=self.name,
+            solver=self.compiled_lp.solver_name, nit=sol.nit, kkt_residual=0.0,
+            variables=dict(zip(form.variable_names, x.tolist(), strict=True)),
+            multipliers=form.split_multipliers(y), tie_break=tie)
 
     def polish(self, p, x) -> Polished | None:
         """The verified KKT point of the active set of ``x`` (:func:`invstat.problem.kkt.
@@ -208,7 +277,28 @@ class CompiledOptimisation(CompiledProblem):
                 status = "optimal"
         nonunique = False
         tie = None
-        if self.tie_break_enabled and self.may_be_nonunique(p, x, y):
+        exact = None
+        if self.tie_break_enabled and self.exact_tie_break is not None:
+            # the exact tie-break (one definition with the compiled solver): the row sets of
+            # this point, refined and certified; where certified it decides the point
+            face = self.exact_tie_break.from_point(p, x, y)
+            if face.certified[0]:
+                exact = face
+        if exact is not None:
+            if exact.tied[0]:
+                x = exact.x[0]
+                nonunique = bool(exact.nonunique[0])
+                with self._lock:
+                    lo, hi = self.exact_tie_break.ranges(p, exact.S[0])  # type: ignore[union-attr]
+                scale = max(float(np.max(np.abs(x[form.force_index]), initial=0.0)), 1.0)
+                tie = TieBreak(rule="min_norm", solver=ExactTieBreak.solver, applied=True,
+                               force_ranges={m: (a, b) for m, a, b in
+                                             zip(eq.model.muscles, lo, hi, strict=True)})
+                if nonunique:
+                    free = [m for m, a, b in zip(eq.model.muscles, lo, hi, strict=True)
+                            if b - a > tol.NONUNIQUE_RTOL * scale]
+                    message += st.message("nonunique", free=", ".join(free))
+        elif self.tie_break_enabled and self.may_be_nonunique(p, x, y):
             with self._lock:
                 s2, lo, hi = self.tie_break_stage.solve(p, x, fun1)
             if st.has_solution(s2.status):
@@ -304,13 +394,15 @@ class CompiledOptimisation(CompiledProblem):
                           status=np.full(c, st.codes(["plan_error"])[0], np.int8),
                           residual=np.full(c, np.nan), nit=np.zeros(c, np.int32),
                           nonunique=np.zeros(c, bool), message=[""] * c,
-                          method=f"batch_{self.backend}",
+                          method=(f"batch_{self.compiled_lp.solver_name}"
+                                  if self.compiled_lp is not None else f"batch_{self.backend}"),
                           variables=np.full((c, form.nx), np.nan),
                           multipliers=np.full((c, form.n_multipliers), np.nan),
                           tie_break=np.zeros(c, bool))
         if keep.size:
             with self._lock:  # one solver state per compiled problem (Dask workers: threads)
-                part = self._solve_kept(chunk.subset(keep))
+                part = (self._solve_kept_compiled(chunk.subset(keep))
+                        if self.compiled_lp is not None else self._solve_kept(chunk.subset(keep)))
             for name in ("forces", "status", "residual", "nit", "nonunique", "variables",
                          "multipliers", "tie_break"):
                 getattr(out, name)[keep] = getattr(part, name)
@@ -330,7 +422,18 @@ class CompiledOptimisation(CompiledProblem):
         failed2 = np.zeros(c, bool)
         nonunique = np.zeros(c, bool)
         tie = np.zeros(c, bool)
-        if self.tie_break_enabled and ok.any():
+        if self.exact_tie_break is not None and ok.any():
+            # the exact tie-break of every solved case, as solve() does; a case it does not
+            # certify is left to the one-at-a-time path
+            for i in np.flatnonzero(ok):
+                face = self.exact_tie_break.from_point(P[:, i], X[i], Y[i])
+                if not face.certified[0]:
+                    failed2[i] = True
+                elif face.tied[0]:
+                    X[i] = face.x[0]
+                    nonunique[i] = face.nonunique[0]
+                    tie[i] = True
+        elif self.tie_break_enabled and ok.any():
             tied = self._tied(P, X, Y, ok)
             if tied.any():
                 cols = np.flatnonzero(tied)
@@ -346,8 +449,40 @@ class CompiledOptimisation(CompiledProblem):
             cols = np.flatnonzero(ok)
             residual[cols] = self._residuals(P[:, cols], F[cols], X[cols])
         fallback = ~ok | ~(residual <= tol.EQUILIBRIUM_RTOL) | failed2
+        return self._finish_batch(P, F, X, Y, residual, nit, nonunique, tie, fallback,
+                                  self.backend, [None] * c)
+
+    def _solve_kept_compiled(self, chunk: CaseChunk) -> CaseResults:
+        """The compiled LP solver's batch (:meth:`ActiveSetProblem.solve_faces`): certified
+        cases as they are, the others re-solved by the reference backend."""
+        assert self.compiled_lp is not None
+        P = chunk.P
+        c = chunk.n_cases
+        form = self.form
+        face, refs = self.compiled_lp.solve_faces(P)
+        ok = face.certified.copy()
+        X = face.x.copy()
+        Y = np.full((c, form.n_multipliers), np.nan)
+        for i in np.flatnonzero(ok):
+            Y[i] = form.multipliers_from_kinds(face.y[i], face.z[i])
+        F = reported_forces(form, X)
+        residual = np.full(c, np.nan)
+        if ok.any():
+            cols = np.flatnonzero(ok)
+            residual[cols] = self._residuals(P[:, cols], F[cols], X[cols])
+        fallback = ~ok | ~(residual <= tol.EQUILIBRIUM_RTOL)
+        nit = np.where(ok, 1, 0).astype(np.int32)
+        return self._finish_batch(P, F, X, Y, residual, nit, face.nonunique & ok,
+                                  face.tied & ok, fallback, self.compiled_lp.solver_name, refs)
+
+    def _finish_batch(self, P, F, X, Y, residual, nit, nonunique, tie, fallback, solver,
+                      refs: list) -> CaseResults:
+        """Messages and statuses of a batch; the ``fallback`` cases re-solved one at a time by
+        the reference path (``refs``: a reference solution already made per case, or None)."""
+        c = P.shape[1]
+        form = self.form
         message = [st.message("optimal", objective_class=form.objective_class,
-                              solver=self.backend)] * c
+                              solver=solver)] * c
         for i in np.flatnonzero(nonunique):
             message[i] += st.message("nonunique_batch")
         codes = np.full(c, st.codes(["optimal"])[0], np.int8)
@@ -355,7 +490,7 @@ class CompiledOptimisation(CompiledProblem):
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", InvstatWarning)
                 try:
-                    res = self.solve(P[:, i].copy())
+                    res = self._fallback_solve(P[:, i].copy(), refs[i])
                 except InvstatError as exc:
                     F[i] = np.nan
                     residual[i] = np.nan
@@ -377,8 +512,14 @@ class CompiledOptimisation(CompiledProblem):
             tie[i] = res.tie_break is not None
         return CaseResults(forces=F, status=codes, residual=residual, nit=nit,
                            nonunique=nonunique, message=message,
-                           method=f"batch_{self.backend}", variables=X, multipliers=Y,
+                           method=f"batch_{solver}", variables=X, multipliers=Y,
                            tie_break=tie, fallback=int(fallback.sum()))
+
+    def _fallback_solve(self, p: np.ndarray, ref: Solution | None) -> Result:
+        """One case the fast path did not settle, exactly as :meth:`solve` answers it (the
+        whole one-case path, so that the answer is the one-at-a-time one whatever the batch
+        tried before)."""
+        return self.solve(p)
 
     def _residuals(self, P, F, X) -> np.ndarray:
         """Mapped :meth:`~invstat.statics.Equilibrium.residual` of many cases."""

@@ -11,7 +11,18 @@ Uniqueness test
     reaction``'s objective has no force term, yet the equilibrium can pin ``F``; the strongly
     active rows pin the forces of an LP vertex whose multipliers are positive, e.g. a muscle
     of small moment arm at the common activation of ``min_max_activation``.)
-Tie-break
+Exact tie-break (linear objectives, no cones: :class:`ExactTieBreak`)
+    The optimal set of an LP is exactly ``O = {feasible x : the rows with a positive optimal
+    multiplier are at zero}`` (complementary slackness, for the multipliers of any optimal
+    dual); the reported point is the unique minimiser of ``|F|^2`` over ``O``, nothing relaxed.
+    It is computed by :class:`~invstat.problem.backends.active_set.ActiveSetProblem` on the
+    row sets of a solver's point (:meth:`ExactTieBreak.from_point`), or on row sets certified
+    for a neighbouring case (the compiled solver): one definition, one computation, every
+    route. The ``nonunique`` flag is the active-set solver's (the tangent cone of ``O`` followed
+    until a row binds, above ``tolerances.NONUNIQUE_RTOL`` of the largest force); ``solve()``
+    adds the range of every force over ``O`` (:meth:`ExactTieBreak.ranges`, ``2 n`` Clarabel
+    LPs on the exact face).
+Relaxed tie-break (quadratic objectives, cones, or where the exact one is not certified)
     For a linear or quadratic objective the optimal set is the polyhedron (or conic set)
     ``{feasible x : P (x - x*) = 0, grad f(x*)^T (x - x*) <= 0}``, relaxed by
     ``tolerances.FACE_RTOL`` (:func:`face_blocks`); the second stage (``tie_break="min_norm"``)
@@ -29,10 +40,11 @@ import numpy as np
 from invstat import status as st
 from invstat import tolerances as tol
 from invstat.problem.backends import get_backend
+from invstat.problem.backends.active_set import ActiveSetProblem, FaceSolutions
 from invstat.problem.formulation import Block, Formulation
 from invstat.problem.kkt import KKTFunctions, multiplier_scale, row_scales
 
-__all__ = ["TieBreakStage", "face_blocks", "face_parameters", "hessian_may_tie",
+__all__ = ["ExactTieBreak", "TieBreakStage", "face_blocks", "face_parameters", "hessian_may_tie",
            "may_be_nonunique", "uniqueness_pieces", "width_direction"]
 
 
@@ -218,3 +230,53 @@ class TieBreakStage:
                     scale = max(float(np.max(np.abs(x2[i, fi]), initial=0.0)), 1.0)
                     nonunique[i] = width > tol.NONUNIQUE_RTOL * scale
         return x2, good, nonunique, width_ok
+
+
+class ExactTieBreak:
+    """The exact minimum-norm tie-break of a linear formulation (module docstring).
+
+    Attributes
+    ----------
+    problem : ActiveSetProblem
+        The active-set solver whose :meth:`~ActiveSetProblem.evaluate` defines the point.
+    """
+
+    solver = "active_set"
+
+    def __init__(self, form: Formulation, problem: ActiveSetProblem):
+        self.form = form
+        self.problem = problem
+        self._ranges = None
+
+    def from_point(self, p, x, multipliers) -> FaceSolutions:
+        """The exact tie-break at ``p`` from a solver's optimum ``x`` ((nx,) float) and its
+        stacked block multipliers: their row sets (:meth:`ActiveSetProblem.sets_from`),
+        refined and certified (:meth:`ActiveSetProblem.refine`); one case."""
+        d = self.problem.data(np.asarray(p, float)[:, None])
+        S, W = self.problem.sets_from(d, np.asarray(x, float), multipliers)
+        return self.problem.refine(d, S, W)
+
+    def ranges(self, p, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(lo, hi)`` (n,) N: the range of every force over the exact optimal set (the rows
+        ``S`` ((m,) bool) pinned at zero), ``2 n`` Clarabel LPs (NaN where one fails)."""
+        form = self.form
+        n = len(form.force_index)
+        if self._ranges is None:
+            m = int(form.inequalities.numel())
+            sigma = ca.SX.sym("pinned", m)
+            cdir = ca.SX.sym("c", n)
+            F = form.x[form.force_index]
+            pinned = Block("zero", sigma * form.inequalities, "face")
+            self._ranges = get_backend("clarabel").compile(form.with_blocks(
+                pinned, objective=ca.dot(cdir, F), p=ca.vertcat(form.p, sigma, cdir)))
+        q = np.concatenate([np.asarray(p, float), np.asarray(S, float), np.zeros(n)])
+        solver, data = self._ranges.solver(q)
+        lo, hi = np.full(n, np.nan), np.full(n, np.nan)
+        for i in range(n):
+            for sign, out in ((1.0, lo), (-1.0, hi)):
+                qv = np.zeros(form.nx)
+                qv[form.force_index[i]] = sign
+                r = self._ranges.resolve(solver, data, q=qv)
+                if st.has_solution(r.status):
+                    out[i] = r.x[form.force_index[i]]
+        return lo, hi

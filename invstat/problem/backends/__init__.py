@@ -5,6 +5,10 @@
     (LP, QP, SOCP), through Clarabel's own Python API.
 ``ipopt`` (:mod:`.ipopt`)
     Any smooth objective, through ``casadi.nlpsol``.
+``active_set`` (:mod:`.active_set`)
+    The compiled LP solver: linear objectives with zero and nonnegative rows, solved exactly
+    on certified active sets (minimum-norm tie-break included); the compiled problem uses it
+    under ``backend="auto"`` and re-solves its uncertified cases with Clarabel.
 
 Each backend declares its capabilities (objective classes and constraint kinds) and
 :meth:`Backend.check` raises :class:`~invstat.errors.OptionError` naming the fix before any
@@ -16,6 +20,7 @@ are imported lazily.
 from __future__ import annotations
 
 from invstat.errors import OptionError
+from invstat.problem.backends.active_set import ActiveSetBackend, ActiveSetProblem
 from invstat.problem.backends.base import REGISTRY, Backend, Solution, ordered_blocks
 from invstat.problem.backends.clarabel import CLARABEL_SETTINGS, ClarabelBackend, ClarabelProblem
 from invstat.problem.backends.ipopt import (
@@ -34,6 +39,8 @@ __all__ = [
     "IPOPT_OPTIONS",
     "IPOPT_STATUS",
     "IPOPT_WARM_START",
+    "ActiveSetBackend",
+    "ActiveSetProblem",
     "Backend",
     "ClarabelBackend",
     "ClarabelProblem",
@@ -76,7 +83,7 @@ def select_backend(name: str, form) -> Backend:
     OptionError
         For an unknown name, or a backend that cannot take ``form`` (naming the fix).
     """
-    if name == "auto":
+    if name == "auto":  # the reference backend (the compiled problem adds active_set on top)
         name = "clarabel" if form.conic else "ipopt"
     backend = get_backend(name)
     backend.check(form)
