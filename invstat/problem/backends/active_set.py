@@ -471,7 +471,12 @@ class ActiveSetProblem:
     # -- the one KKT residual -----------------------------------------------------------------
     def kkt_residual(self, p, x, multipliers) -> float:
         """max of the relative primal (equalities, inequality violation), dual (stationarity,
-        negative multipliers) and complementarity residuals of ``(x, multipliers)`` at ``p``."""
+        negative multipliers) and complementarity residuals of ``(x, multipliers)`` at ``p``.
+
+        The complementarity of a row is ``min(value / row scale, multiplier share / multiplier
+        scale)`` (:func:`~invstat.problem.kkt.row_scales`, :func:`~invstat.problem.kkt.
+        multiplier_scale`): a row left off its bound by ``d`` with a multiplier that is not
+        small counts ``d`` relative to its scale, however small the product."""
         d = self.data(np.asarray(p, float)[:, None])
         y, z = self.form.kind_multipliers(multipliers)
         q, E, e, C, c = d.q[0], d.E[0], d.e[0], d.C[0], d.c[0]
@@ -484,8 +489,13 @@ class ActiveSetProblem:
                    float(np.max(-vals, initial=0.0))) / bscale
         dual = max(float(np.max(np.abs(q - E.T @ y - C.T @ z), initial=0.0)),
                    float(np.max(-z, initial=0.0))) / qscale
-        comp = abs(float(z @ vals)) / (1.0 + abs(fun))
-        return max(prim, dual, comp)
+        norms = np.sum(np.abs(C), axis=1)
+        share = np.abs(z) * norms
+        mscale = max(float(np.max(np.abs(q), initial=0.0)),
+                     float(np.max(share, initial=0.0)), 1e-300)
+        rscale = np.maximum(1.0, norms * max(1.0, float(np.max(np.abs(x), initial=0.0))))
+        comp = float(np.max(np.minimum(np.abs(vals) / rscale, share / mscale), initial=0.0))
+        return max(prim, dual, comp, abs(float(z @ vals)) / (1.0 + abs(fun)))
 
 
 def _rows(res: FaceSolutions, mask: np.ndarray) -> FaceSolutions:

@@ -1,0 +1,298 @@
+"""The compiled LP solver (``active_set`` backend) against the reference backend, the exact
+minimum-norm tie-break against an independent scipy/HiGHS computation, the fallback of the
+cases it does not certify, and the batch Jacobians of the LP criteria.
+
+"Compiled equals exact": for ``min_force``, ``min_max_activation`` (with and without upper
+bounds) and ``min_joint_reaction`` (a QP: the reference backend on both routes), on generated
+hinge models (hypothesis: the generator of tests/test_properties.py, plus mirrored muscle pairs,
+which tie exactly, and a muscle whose line meets the hinge axis) and on the 81-case BSSO
+sweep, the default route (``backend="auto"``) and the reference (``backend="clarabel"``) give
+the same status, ``nonunique`` flag and tie-break outcome; the forces agree to 1e-9 of the
+largest wherever the reference's own KKT residual (the one residual rule,
+:meth:`ActiveSetProblem.kkt_residual`) is below 1e-10, and elsewhere the compiled answer has
+the smaller KKT residual and an objective no larger (the cases are named in :data:`NOT_TIGHT`
+and printed with ``-s``).
+"""
+
+from __future__ import annotations
+
+import copy
+
+import highspy
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from problems import hinge_dict, vertical_muscle
+from scipy.optimize import linprog
+from test_properties import hinge_models
+
+import invstat
+from invstat.problem.backends import ActiveSetProblem
+from invstat.problem.cases import CaseChunk
+from invstat.problem.compile import compile_problem
+from invstat.problem.registry import criterion_with_options
+from invstat.studies.bsso import single_displacements
+
+LP = ("min_force", "min_max_activation")
+CRITERIA = (*LP, "min_joint_reaction")
+OPTIONS = ({}, {"upper_bounds": True})
+FORCE_RTOL = 1e-9
+KKT_TIGHT = 1e-10
+TIE_RTOL = 1e-10
+#: Cases where the reference's own KKT residual is above KKT_TIGHT: (label, criterion,
+#: reference residual, compiled residual).
+NOT_TIGHT: list[tuple[str, str, float, float]] = []
+#: Cases the compiled solver did not certify (the reference backend answered).
+FALLBACKS: list[str] = []
+
+
+def problem(model, name, options=None, backend="auto"):
+    opts = {**(options or {}), "backend": backend}
+    eq = invstat.equilibrium(model)
+    return compile_problem(criterion_with_options(name, opts), eq), eq
+
+
+def lp_of(cp) -> ActiveSetProblem | None:
+    return None if cp.exact_tie_break is None else cp.exact_tie_break.problem
+
+
+def kkt(cp, p, res) -> float:
+    """The reference's and the compiled answer's KKT residual by one rule (the LP's)."""
+    lp = lp_of(cp)
+    assert lp is not None
+    return lp.kkt_residual(p, res.decision_vector, cp.form.stack_multipliers(res.multipliers))
+
+
+def assert_same(model, name, options, *, plan=None, params=None, label="") -> None:
+    """The default route equals the reference backend (see the module docstring)."""
+    cp, eq = problem(model, name, options)
+    p = eq.parameter_vector(plan, params)
+    kw = {"plan": plan, "params": params}
+    try:
+        auto = invstat.solve(model, name, options=dict(options), **kw)
+    except invstat.InvstatError as exc:
+        with pytest.raises(type(exc)):
+            invstat.solve(model, name, options={**options, "backend": "clarabel"}, **kw)
+        return
+    ref = invstat.solve(model, name, options={**options, "backend": "clarabel"}, **kw)
+    where = f"{label} {name} {dict(options)}"
+    assert auto.status == ref.status, (where, auto.message, ref.message)
+    assert auto.nonunique == ref.nonunique, (where, auto.message, ref.message)
+    assert (auto.tie_break is None) == (ref.tie_break is None), where
+    if not auto.has_solution:
+        return
+    scale = max(float(np.max(np.abs(ref.x))), 1.0)
+    if lp_of(cp) is None:  # min_joint_reaction: the reference backend on both routes
+        assert auto.solver == ref.solver == "clarabel"
+        np.testing.assert_array_equal(auto.x, ref.x)
+        return
+    if auto.solver == "clarabel":  # not certified: the reference's answer (the fallback)
+        FALLBACKS.append(where)
+        np.testing.assert_allclose(auto.x, ref.x, rtol=0, atol=1e-12 * scale)
+        return
+    assert auto.solver == "active_set"
+    r_ref, r_auto = kkt(cp, p, ref), kkt(cp, p, auto)
+    if r_ref < KKT_TIGHT:
+        assert np.max(np.abs(auto.x - ref.x)) <= FORCE_RTOL * scale, (where, auto.x, ref.x)
+    else:
+        NOT_TIGHT.append((where, name, r_ref, r_auto))
+        assert r_auto < r_ref, (where, r_auto, r_ref)
+        assert auto.fun <= ref.fun + 1e-12 * (1.0 + abs(ref.fun)), (where, auto.fun, ref.fun)
+        assert np.max(np.abs(auto.x - ref.x)) <= 1e-5 * scale, where
+
+
+# -- generated models -------------------------------------------------------------------------
+@st.composite
+def lp_models(draw) -> dict:
+    """A hinge model of tests/test_properties.py, optionally with every muscle mirrored (exact
+    ties: a mirrored muscle has the same moment arm about the hinge axis) or an extra muscle
+    whose line meets the hinge axis (a zero moment arm)."""
+    data = copy.deepcopy(draw(hinge_models()))
+    mode = draw(st.sampled_from(["plain", "mirror", "zero_arm"]))
+    muscles = data["muscles"]
+    if mode == "mirror":
+        for name, m in list(muscles.items()):
+            mm = copy.deepcopy(m)
+            mm["insertion"][0] = -mm["insertion"][0]
+            mm["origin"][0] = -mm["origin"][0]
+            muscles[f"{name}_mirror"] = mm
+    elif mode == "zero_arm":
+        a = data["supports"]["joint_a"]["point"]
+        ins = [10.0, a[1], a[2] - 20.0]
+        muscles["idle"] = {"segment": "body", "insertion": ins,
+                           "origin": [ins[0], ins[1], ins[2] + 70.0], "pcsa": 2.0,
+                           "stiffness": 10.0, "max_stress": 40.0}
+    return data
+
+
+@settings(max_examples=40, deadline=None)
+@given(lp_models(), st.sampled_from(CRITERIA), st.sampled_from(OPTIONS))
+def test_compiled_equals_reference_generated(data, name, options):
+    model = invstat.model_from_dict(data)
+    assert_same(model, name, options, label=f"generated {data['source']}")
+
+
+def sweep_plans():
+    """The 81 plans of the BSSO sweep (plan keys only)."""
+    return single_displacements()[list(invstat.PLAN_KEYS)]
+
+
+def test_compiled_equals_reference_bsso_sweep():
+    model = invstat.load_model("default")
+    plans = sweep_plans()
+    assert len(plans) == 81
+    for name in LP:
+        for options in OPTIONS:
+            for i, row in plans.iterrows():
+                assert_same(model, name, options, plan={k: float(v) for k, v in row.items()},
+                            label=f"BSSO plan {i}")
+    for where, _name, r_ref, r_auto in NOT_TIGHT:
+        print(f"reference KKT residual {r_ref:.1e} > {KKT_TIGHT:g} (compiled {r_auto:.1e}): "
+              f"{where}")
+
+
+def test_batch_equals_solve_and_reference_batch_bsso():
+    """The batch of the 81 plans: the same answers as solve() case by case (by construction),
+    and the same statuses, flags and forces as the reference backend's batch."""
+    model = invstat.load_model("default")
+    plans = sweep_plans()
+    for name in LP:
+        cp, eq = problem(model, name)
+        ref_cp, _ = problem(model, name, backend="clarabel")
+        names = tuple(plans.columns)
+        chunk = CaseChunk(tuple(eq.index(n) for n in names), names, eq.parameter_vector(),
+                          plans.to_numpy(float))
+        out = cp.solve_many(chunk)
+        ref = ref_cp.solve_many(chunk)
+        assert out.method == "batch_active_set" and ref.method == "batch_clarabel"
+        np.testing.assert_array_equal(out.status, ref.status)
+        np.testing.assert_array_equal(out.nonunique, ref.nonunique)
+        np.testing.assert_array_equal(out.tie_break, ref.tie_break)
+        lp = lp_of(cp)
+        assert lp is not None
+        for i in range(chunk.n_cases):
+            p = chunk.parameters(i)
+            one = invstat.solve(model, name, plan={k: float(v) for k, v in plans.iloc[i].items()})
+            np.testing.assert_allclose(out.forces[i], one.x, rtol=0, atol=1e-12 * max(
+                1.0, float(np.max(one.x))))
+            assert bool(out.nonunique[i]) == one.nonunique
+            scale = max(float(np.max(ref.forces[i])), 1.0)
+            if lp.kkt_residual(p, ref.variables[i], ref.multipliers[i]) < KKT_TIGHT:
+                assert np.max(np.abs(out.forces[i] - ref.forces[i])) <= FORCE_RTOL * scale
+            else:
+                assert (lp.kkt_residual(p, out.variables[i], out.multipliers[i])
+                        < lp.kkt_residual(p, ref.variables[i], ref.multipliers[i]))
+
+
+# -- the exact tie-break against scipy/HiGHS --------------------------------------------------
+def highs_min_norm(lp: ActiveSetProblem, p) -> np.ndarray:
+    """Independent: the LP by scipy's HiGHS (its optimal value ``v``), then the minimum-norm
+    forces over ``{feasible x : q.x <= v}`` (the optimal set, defined by its value) by HiGHS's
+    QP solver."""
+    d = lp.data(np.asarray(p, float)[:, None])
+    q, E, e, C, c = d.q[0], d.E[0], d.e[0], d.C[0], d.c[0]
+    r = linprog(q, A_ub=-C, b_ub=c, A_eq=E, b_eq=-e, bounds=(None, None), method="highs")
+    assert r.status == 0, r.message
+    nx = q.size
+    h = highspy.Highs()
+    h.setOptionValue("output_flag", False)
+    inf = highspy.kHighsInf
+    A = np.vstack([E, C, q[None]])
+    lo = np.concatenate([-e, -c, [-inf]])
+    up = np.concatenate([-e, np.full(c.size, inf), [r.fun]])
+    h.addVars(nx, np.full(nx, -inf), np.full(nx, inf))
+    for i in range(A.shape[0]):
+        idx = np.flatnonzero(A[i])
+        h.addRow(lo[i], up[i], idx.size, idx.astype(np.int32), A[i, idx])
+    fi = np.asarray(lp.force_index)
+    diag = np.zeros(nx)
+    diag[fi] = 1.0
+    cols = np.flatnonzero(diag)
+    start = np.concatenate([[0], np.cumsum(diag > 0)]).astype(np.int32)
+    h.passHessian(nx, cols.size, highspy.HessianFormat.kTriangular, start,
+                  cols.astype(np.int32), diag[cols])
+    h.run()
+    assert h.getModelStatus() == highspy.HighsModelStatus.kOptimal
+    return np.asarray(h.getSolution().col_value)[fi]
+
+
+def mirrored_model(arms, pcsa, bite=300.0):
+    muscles = []
+    for i, (y, a) in enumerate(zip(arms, pcsa, strict=True)):
+        for side, x in (("r", 15.0 + 5 * i), ("l", -15.0 - 5 * i)):
+            muscles.append(vertical_muscle(y, x=x, pcsa=a, stiffness=10.0, max_stress=40.0,
+                                           name=f"m{i}{side}"))
+    return invstat.model_from_dict(hinge_dict(muscles, bite=bite))
+
+
+@pytest.mark.parametrize("name,options", [("min_force", {}), ("min_force", {"upper_bounds": True}),
+                                          ("min_max_activation", {})])
+def test_tie_break_equals_highs(name, options):
+    """Ties: the default model under min_force (left and right superficial masseters share the
+    largest moment arm), mirrored levers with upper bounds that bind, and min_max_activation
+    on a hinge where a muscle of zero arm is free between 0 and the common activation."""
+    cases = []
+    if name == "min_force" and not options:
+        model = invstat.load_model("default")
+        cases = [(model, {"dtr": dtr, "drot": drot}) for dtr in (-6.0, 0.0, 4.5)
+                 for drot in (-3.0, 2.0)]
+    elif name == "min_force":
+        model = mirrored_model([30.0, 20.0, 10.0], [1.0, 2.0, 4.0], bite=100.0)
+        cases = [(model, {})]
+    else:
+        data = hinge_dict([vertical_muscle(30.0, x=10.0, pcsa=2.0, max_stress=40.0),
+                           vertical_muscle(0.0, x=-10.0, pcsa=2.0, max_stress=40.0),
+                           vertical_muscle(20.0, x=-20.0, pcsa=1.0, max_stress=40.0)])
+        cases = [(invstat.model_from_dict(data), {})]
+    seen_tie = 0
+    for model, plan in cases:
+        cp, eq = problem(model, name, options)
+        lp = lp_of(cp)
+        assert lp is not None
+        p = eq.parameter_vector(plan)
+        res = invstat.solve(model, name, plan=plan, options=options)
+        ref = invstat.solve(model, name, plan=plan, options={**options, "backend": "clarabel"})
+        F = highs_min_norm(lp, p)
+        scale = max(float(np.max(np.abs(F))), 1.0)
+        assert res.solver == "active_set"
+        assert np.max(np.abs(res.x - F)) <= TIE_RTOL * scale, (plan, res.x, F)
+        assert np.max(np.abs(ref.x - F)) <= TIE_RTOL * scale, (plan, ref.x, F)
+        seen_tie += res.tie_break is not None and res.nonunique
+    assert seen_tie == len(cases)
+
+
+# -- fallback ---------------------------------------------------------------------------------
+def test_fallback_counted_and_equal_to_reference():
+    """Cases built to fail the certificate: two muscles whose moment arms differ by 1e-7
+    relative (the optimal multiplier of the second muscle's tension row is positive but far
+    below the DEGENERATE_RTOL share that identifies a strongly active row), between certified
+    ones (an exact tie and a clear winner). Every uncertified case is counted in
+    CaseResults.fallback and its answer is the reference backend's."""
+    muscles = [vertical_muscle(30.0, x=10.0, pcsa=2.0, max_stress=40.0),
+               vertical_muscle(30.0, x=-10.0, pcsa=2.0, max_stress=40.0),
+               vertical_muscle(12.0, x=0.0, pcsa=3.0, max_stress=40.0)]
+    model = invstat.model_from_dict(hinge_dict(muscles, bite=200.0))
+    key = "muscles.m1.insertion.y"
+    arms = np.array([30.0, 30.0 * (1 + 1e-7), 31.0, 30.0 * (1 - 2e-7), 29.0, 30.0])
+    built_to_fail = np.array([False, True, False, True, False, False])
+    cp, eq = problem(model, "min_force")
+    ref_cp, _ = problem(model, "min_force", backend="clarabel")
+    base = eq.parameter_vector()
+    chunk = CaseChunk((eq.index(key),), (key,), base, arms[:, None])
+    out = cp.solve_many(chunk)
+    assert out.fallback == int(built_to_fail.sum())
+    assert out.method == "batch_active_set"
+    for i in range(arms.size):
+        p = chunk.parameters(i)
+        one = invstat.solve(model, "min_force", params={key: float(arms[i])})
+        ref = ref_cp.solve(p)
+        np.testing.assert_array_equal(out.forces[i], one.x)
+        if built_to_fail[i]:
+            assert one.solver == "clarabel"
+            np.testing.assert_allclose(one.x, ref.x, rtol=0, atol=1e-12 * max(ref.x))
+            assert one.status == ref.status and one.nonunique == ref.nonunique
+        else:
+            assert one.solver == "active_set"
+    face, _ = lp_of(cp).solve_faces(chunk.P)  # type: ignore[union-attr]
+    np.testing.assert_array_equal(face.certified, ~built_to_fail)
