@@ -44,13 +44,15 @@ from invstat.problem.registry import criterion_with_options
 from invstat.statics.equilibrium import equilibrium
 from invstat.statics.plan import supported_plan_keys
 
-__all__ = ["COMPILED_CHUNK", "CONDYLAR_FIELDS", "JIT_MIN_CASES", "LOOP_CHUNK",
+__all__ = ["COMPILED_CHUNK", "CONDYLAR_FIELDS", "JIT_MIN_CASES", "LOOP_CHUNK", "LP_CHUNK",
            "BatchDiagnostics", "CaseSet", "iter_batches", "jacobian_batch", "solve_batch"]
 
 #: Cases per chunk for compiled (closed-form) criteria.
 COMPILED_CHUNK = 100_000
 #: Cases per chunk for criteria solved case by case.
 LOOP_CHUNK = 200
+#: Cases per chunk for criteria solved by the compiled LP solver (batched numpy).
+LP_CHUNK = 4096
 #: ``jit=None`` compiles only when a run has at least this many cases (compiling costs ~0.5 s).
 JIT_MIN_CASES = 20_000
 
@@ -117,7 +119,9 @@ def iter_batches(model: str | Path | Model, criterion: str | Criterion = "spring
     if wrt_t:
         check_differentiable(cp)
     closed = cp.kind == "closed_form"
-    size = positive_int(chunk_size, "chunk_size") or (COMPILED_CHUNK if closed else LOOP_CHUNK)
+    compiled_lp = getattr(cp, "compiled_lp", None) is not None
+    size = positive_int(chunk_size, "chunk_size") or (
+        COMPILED_CHUNK if closed else LP_CHUNK if compiled_lp else LOOP_CHUNK)
     threads = positive_int(threads, "threads")
     if chunks is None:
         if plans is None:
@@ -136,7 +140,7 @@ def iter_batches(model: str | Path | Model, criterion: str | Criterion = "spring
         chunk_iter = iter(chunks)
         offsets_index = None
     if jit is None:
-        jit = closed and jit_tools.find_compiler() is not None and (
+        jit = (closed or compiled_lp) and jit_tools.find_compiler() is not None and (
             total is None or total >= JIT_MIN_CASES)
     index_of = tuple(eq.index(nm) for nm in names)
     client, owned = client_for(scheduler)

@@ -48,6 +48,6 @@ def solve_chunk(cp: CompiledProblem, chunk: CaseChunk, wrt: tuple[str, ...], jit
         J = res.jacobian
         if J is None:
             idx = [cp.eq.index(w) for w in wrt]
-            J = batch_jacobians(cp, chunk, res, idx)
+            J = batch_jacobians(cp, chunk, res, idx, jit=jit, threads=threads)
         out["jacobian"] = J
     return out

@@ -8,7 +8,10 @@ In this order (the criterion's hooks, :class:`invstat.Criterion`):
 2. ``"criterion_jacobian"``: the criterion overrides ``jacobian(eq, p, result, wrt)``; the
    reaction derivatives follow from the forces' (minimum-norm reactions);
 3. ``"kkt_active_set"``: the criterion has a formulation; implicit differentiation of the KKT
-   conditions on the active set (:mod:`invstat.derivatives.optimisation`);
+   conditions on the active set (:mod:`invstat.derivatives.optimisation`); in a batch of a
+   problem with the compiled LP solver, its batched derivative on the certified row sets
+   (:meth:`~invstat.problem.backends.active_set.ActiveSetProblem.jacobians`) for the regular
+   cases;
 
 otherwise :class:`~invstat.errors.OptionError`.
 """
@@ -111,14 +114,26 @@ def differentiate(cp, p, idx, hessian: bool | str) -> dict:
     return optimisation_derivatives(cp, result, p, idx, hessian)
 
 
-def batch_jacobians(cp, chunk: CaseChunk, results: CaseResults, idx) -> np.ndarray:
+def batch_jacobians(cp, chunk: CaseChunk, results: CaseResults, idx, *, jit: bool = False,
+                    threads: int = 1) -> np.ndarray:
     """(c, n, q) ``dF/dp`` of every case of a batch for a problem without a compiled closed
     form (NaN where a case has no solution or a derivative is one-sided); equal to
-    :func:`differentiate` case by case."""
+    :func:`differentiate` case by case (``jit``, ``threads``: of the compiled LP solver's
+    derivative kernel)."""
     kind = derivative_kind(cp)
     c, n, q = chunk.n_cases, cp.eq.n_muscles, len(idx)
     if kind == "optimisation":
-        return jacobians_many(cp, chunk, results, idx)
+        lp = getattr(cp, "compiled_lp", None)
+        if lp is None or results.variables is None or results.multipliers is None:
+            return jacobians_many(cp, chunk, results, idx)
+        # the compiled LP solver: implicit differentiation on the row sets, batched; the cases
+        # it does not call regular (one-sided, degenerate) by the one-at-a-time analysis
+        kernel = lp.kernel(chunk.index, chunk.base, tuple(idx), jit)
+        Jx, regular = lp.jacobians(chunk.P, results.variables, results.multipliers, idx,
+                                   kernel=kernel, threads=threads)
+        J = jacobians_many(cp, chunk, results, idx, done=regular)
+        J[regular] = Jx[regular][:, cp.form.force_index, :]
+        return J
     J = np.full((c, n, q), np.nan)
     solved = np.isfinite(results.forces).all(axis=1)
     for i in np.flatnonzero(solved):

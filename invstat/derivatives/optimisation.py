@@ -533,9 +533,11 @@ def optimisation_derivatives(cp, result, p, idx, hessian: bool | str) -> dict:
     return out
 
 
-def jacobians_many(cp, chunk: CaseChunk, results: CaseResults, idx) -> np.ndarray:
+def jacobians_many(cp, chunk: CaseChunk, results: CaseResults, idx,
+                   done: np.ndarray | None = None) -> np.ndarray:
     """(c, n, q) ``dF/dp`` of every solved case of a batch (NaN for a case without solution
-    and where a derivative is one-sided), equal to :func:`invstat.sensitivity`'s.
+    and where a derivative is one-sided), equal to :func:`invstat.sensitivity`'s. ``done``
+    ((c,) bool): rows the caller differentiated already (skipped, NaN).
 
     The cases whose active set is regular (no degenerate or dependent row, no tie-break
     stage) and shared are evaluated together: one mapped call of the KKT function of that
@@ -550,6 +552,8 @@ def jacobians_many(cp, chunk: CaseChunk, results: CaseResults, idx) -> np.ndarra
     tied = (results.tie_break if results.tie_break is not None else np.zeros(c, bool))
     groups: dict[tuple, list[tuple[int, _Analysis]]] = {}
     solved = np.isfinite(results.forces).all(axis=1) & np.isfinite(X).all(axis=1)
+    if done is not None:  # rows already differentiated by the caller (left NaN here)
+        solved &= ~done
     for i in np.flatnonzero(solved):
         p = chunk.parameters(int(i))
         a = _Analysis(cp, cp.form, "main", X[i], Y[i], p, idx)

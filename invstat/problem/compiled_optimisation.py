@@ -59,6 +59,7 @@ from invstat.problem.cases import CaseChunk, CaseResults
 from invstat.problem.compiled import CompiledProblem
 from invstat.problem.diagnosis import diagnose_infeasible
 from invstat.problem.formulation import Formulation
+from invstat.problem.jit import MappedFunction
 from invstat.problem.kkt import KKTFunctions, Polished, polish
 from invstat.problem.results import result_from_forces
 from invstat.problem.uniqueness import (
@@ -401,7 +402,7 @@ class CompiledOptimisation(CompiledProblem):
                           tie_break=np.zeros(c, bool))
         if keep.size:
             with self._lock:  # one solver state per compiled problem (Dask workers: threads)
-                part = (self._solve_kept_compiled(chunk.subset(keep))
+                part = (self._solve_kept_compiled(chunk.subset(keep), jit, threads)
                         if self.compiled_lp is not None else self._solve_kept(chunk.subset(keep)))
             for name in ("forces", "status", "residual", "nit", "nonunique", "variables",
                          "multipliers", "tie_break"):
@@ -452,24 +453,27 @@ class CompiledOptimisation(CompiledProblem):
         return self._finish_batch(P, F, X, Y, residual, nit, nonunique, tie, fallback,
                                   self.backend, [None] * c)
 
-    def _solve_kept_compiled(self, chunk: CaseChunk) -> CaseResults:
-        """The compiled LP solver's batch (:meth:`ActiveSetProblem.solve_faces`): certified
-        cases as they are, the others re-solved by the reference backend."""
-        assert self.compiled_lp is not None
+    def _solve_kept_compiled(self, chunk: CaseChunk, jit: bool = False,
+                             threads: int = 1) -> CaseResults:
+        """The compiled LP solver's batch (:meth:`ActiveSetProblem.solve_faces`, the data from
+        its kernel specialised to the chunk's varied entries): certified cases as they are,
+        the others re-solved by the reference backend."""
+        lp = self.compiled_lp
+        assert lp is not None
         P = chunk.P
         c = chunk.n_cases
         form = self.form
-        face, refs = self.compiled_lp.solve_faces(P)
+        fn, inputs = lp.kernel(chunk.index, chunk.base, (), jit)
+        data = lp.unpack(fn(np.ascontiguousarray(P[list(inputs)].T), threads)[0])
+        face, refs = lp.solve_faces(P, data)
         ok = face.certified.copy()
         X = face.x.copy()
-        Y = np.full((c, form.n_multipliers), np.nan)
-        for i in np.flatnonzero(ok):
-            Y[i] = form.multipliers_from_kinds(face.y[i], face.z[i])
+        Y = np.where(ok[:, None], lp.stack_many(face.y, face.z), np.nan)
         F = reported_forces(form, X)
         residual = np.full(c, np.nan)
         if ok.any():
             cols = np.flatnonzero(ok)
-            residual[cols] = self._residuals(P[:, cols], F[cols], X[cols])
+            residual[cols] = self._chunk_residuals(chunk, cols, F, X, jit, threads)
         fallback = ~ok | ~(residual <= tol.EQUILIBRIUM_RTOL)
         nit = np.where(ok, 1, 0).astype(np.int32)
         return self._finish_batch(P, F, X, Y, residual, nit, face.nonunique & ok,
@@ -520,6 +524,32 @@ class CompiledOptimisation(CompiledProblem):
         whole one-case path, so that the answer is the one-at-a-time one whatever the batch
         tried before)."""
         return self.solve(p)
+
+    def _chunk_residuals(self, chunk: CaseChunk, cols, F, X, jit: bool,
+                         threads: int) -> np.ndarray:
+        """:meth:`~invstat.statics.Equilibrium.residual` of the cases ``cols`` of ``chunk``
+        (the one residual expression, specialised to the chunk's varied entries and mapped)."""
+        eq, form = self.eq, self.form
+        reactions = form.reaction_index is not None
+
+        def build():
+            k = len(chunk.index)
+            xs = ca.SX.sym("x", k + eq.n_muscles + (eq.n_reactions if reactions else 0))
+            pos = {i: j for j, i in enumerate(chunk.index)}
+            pe = ca.vertcat(*[xs[pos[i]] if i in pos else ca.SX(float(chunk.base[i]))
+                              for i in range(chunk.base.size)])
+            Fs = xs[k:k + eq.n_muscles]
+            rs = xs[k + eq.n_muscles:] if reactions else None
+            fn = eq.residual_function(reactions)
+            out = fn(pe, Fs, rs) if reactions else fn(pe, Fs)
+            return MappedFunction("invstat_residual", xs, [out], jit)
+
+        key = ("lp_residual", chunk.index, np.asarray(chunk.base, float).tobytes(), jit)
+        fn = self.memo(key, build)
+        parts = [chunk.X[cols], F[cols]]
+        if reactions:
+            parts.append(X[cols][:, form.reaction_index])
+        return fn(np.hstack(parts), threads)[0].ravel()
 
     def _residuals(self, P, F, X) -> np.ndarray:
         """Mapped :meth:`~invstat.statics.Equilibrium.residual` of many cases."""

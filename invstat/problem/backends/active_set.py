@@ -59,6 +59,7 @@ from invstat import status as st
 from invstat import tolerances as tol
 from invstat.problem.backends.base import Backend, Solution
 from invstat.problem.backends.clarabel import ClarabelProblem
+from invstat.problem.jit import MappedFunction
 
 __all__ = ["GUESSES", "ActiveSetBackend", "ActiveSetProblem", "FaceSolutions", "LPData",
            "eligible"]
@@ -198,14 +199,28 @@ class ActiveSetProblem:
         x, p = form.x, form.p
         zero = ca.SX.zeros(form.nx)
         e, c = form.equalities, form.inequalities
-        self.data_function = ca.Function("lp_data", [p], [
-            ca.densify(ca.substitute(ca.gradient(form.objective, x), x, zero)),
-            ca.densify(ca.jacobian(e, x)), ca.densify(ca.substitute(e, x, zero)),
-            ca.densify(ca.jacobian(c, x)), ca.densify(ca.substitute(c, x, zero))])
+        parts = [ca.substitute(ca.gradient(form.objective, x), x, zero), ca.jacobian(e, x),
+                 ca.substitute(e, x, zero), ca.jacobian(c, x), ca.substitute(c, x, zero)]
+        #: ``p -> (q, E, e, C, c)`` (dense)
+        self.data_function = ca.Function("lp_data", [p], [ca.densify(v) for v in parts])
+        # the same data as one vector of the structural nonzeros (fixed patterns): one mapped
+        # call and one copy per chunk, scattered into dense arrays with numpy
+        self._packed = ca.Function("lp_data_nz", [p], [ca.veccat(*[
+            ca.veccat(*v.nonzeros()) if v.nnz() else ca.SX(0, 1)  # type: ignore[call-overload]
+            for v in parts])])
+        self._patterns = []
+        for v in parts:
+            sp = v.sparsity()
+            rows = np.asarray(sp.row(), np.intp)
+            cols = np.repeat(np.arange(sp.size2()), np.diff(np.asarray(sp.colind())))
+            self._patterns.append((sp.size1(), sp.size2(), rows, cols.astype(np.intp)))
+        self._maps: dict[tuple[str, int], ca.Function] = {}
+        self._kernels: dict[tuple, MappedFunction] = {}
         self.nx, self.ne, self.m = form.nx, int(e.numel()), int(c.numel())
         self.force_index = np.asarray(form.force_index, np.intp)
         self.reference = reference if reference is not None else ClarabelProblem(form)
         self._guesses: OrderedDict[bytes, tuple[np.ndarray, np.ndarray]] = OrderedDict()
+        self._derivatives: dict[tuple[int, ...], ca.Function] = {}
         self._lock = threading.Lock()
 
     # -- data ------------------------------------------------------------------------------
@@ -215,15 +230,78 @@ class ActiveSetProblem:
         if P.ndim == 1:
             P = P[:, None]
         c = P.shape[1]
-        fn = self.data_function
-        outs = fn.map(c)(P) if c > 1 else fn(P[:, 0])
-        q, E, e, C, c0 = (np.asarray(v, float) for v in outs)
-        nx, ne, m = self.nx, self.ne, self.m
-        return LPData(q=q.reshape(nx, c).T.copy(),
-                      E=E.reshape(ne, c, nx).transpose(1, 0, 2).copy(),
-                      e=e.reshape(ne, c).T.copy(),
-                      C=C.reshape(m, c, nx).transpose(1, 0, 2).copy(),
-                      c=c0.reshape(m, c).T.copy())
+        packed = np.asarray(self.mapped(self._packed, c)(P), float).reshape(-1, c)
+        return self.unpack(packed.T)
+
+    def kernel(self, index: tuple[int, ...], base: np.ndarray, wrt: tuple[int, ...] = (),
+               jit: bool = False) -> tuple[MappedFunction, tuple[int, ...]]:
+        """The packed data (and, with ``wrt``, its derivatives with respect to those entries of
+        ``p``) as a :class:`~invstat.problem.jit.MappedFunction` of the entries ``index`` and
+        ``wrt`` only, every other entry folded in from ``base`` (built once per key, JIT with
+        ``jit``). Returns the function and the entries of ``p`` it takes, in order."""
+        inputs = tuple(sorted(set(index) | set(wrt)))
+        key = (inputs, tuple(wrt), np.asarray(base, float).tobytes(), bool(jit))
+        with self._lock:
+            got = self._kernels.get(key)
+        if got is not None:
+            return got, inputs
+        p = self.form.p
+        x = ca.SX.sym("x", len(inputs))
+        pos = {i: j for j, i in enumerate(inputs)}
+        pe = ca.vertcat(*[x[pos[i]] if i in pos else ca.SX(float(base[i]))
+                          for i in range(int(p.numel()))])
+        packed = self._packed.call([pe])[0]
+        outs = [packed]
+        if wrt:
+            outs.append(ca.jacobian(packed, ca.vertcat(*[x[pos[i]] for i in wrt])))
+        label = f"invstat_lp_{abs(hash(key)) % 10**10}"
+        fn = MappedFunction(label, x, outs, jit)
+        with self._lock:
+            self._kernels[key] = fn
+            while len(self._kernels) > 16:
+                self._kernels.pop(next(iter(self._kernels)))
+        return fn, inputs
+
+    def unpack(self, packed: np.ndarray) -> LPData:
+        """:class:`LPData` from ``(c, L)`` packed nonzeros (the kernel's first output)."""
+        c = packed.shape[0]
+        arrays, r0 = [], 0
+        for nr, nc, rows, cols in self._patterns:
+            a = np.zeros((c, nr, nc))
+            a[:, rows, cols] = packed[:, r0:r0 + rows.size]
+            r0 += rows.size
+            arrays.append(a)
+        q, E, e, C, c0 = arrays
+        return LPData(q=q[:, :, 0], E=E, e=e[:, :, 0], C=C, c=c0[:, :, 0])
+
+    def unpack_derivatives(self, dpacked: np.ndarray, q: int):
+        """``(dq, dE, de, dC, dc)`` ((c, ..., q) float) from ``(c, L * q)`` packed derivatives
+        (the kernel's second output, column-major per case)."""
+        c = dpacked.shape[0]
+        D = dpacked.reshape(c, q, -1).transpose(0, 2, 1)  # (c, L, q)
+        parts, r0 = [], 0
+        for nr, nc, prow, pcol in self._patterns:
+            a = np.zeros((c, nr, nc, q))
+            a[:, prow, pcol, :] = D[:, r0:r0 + prow.size, :]
+            r0 += prow.size
+            parts.append(a)
+        dq, dE, de, dC, dc = parts
+        return dq[:, :, 0, :], dE, de[:, :, 0, :], dC, dc[:, :, 0, :]
+
+    def mapped(self, fn: ca.Function, c: int) -> ca.Function:
+        """``fn`` mapped over ``c`` cases (kept: building a map costs more than a call)."""
+        if c == 1:
+            return fn
+        key = (fn.name(), c)
+        with self._lock:
+            got = self._maps.get(key)
+        if got is None:
+            got = fn.map(c)
+            with self._lock:
+                self._maps[key] = got
+                while len(self._maps) > 32:
+                    self._maps.pop(next(iter(self._maps)))
+        return got
 
     # -- one pair of row sets, many cases ---------------------------------------------------
     def evaluate(self, d: LPData, S: np.ndarray, W: np.ndarray) -> FaceSolutions:
@@ -238,6 +316,10 @@ class ActiveSetProblem:
         ns, r = ne + si.size, ne + si.size + wi.size
         if r > nx or g == 0:
             return out
+        if ns == nx and not wi.size:
+            vertex = self._vertex(d, si, out)
+            if vertex is not None:
+                return vertex
         # -- stage 1: the multipliers of [E; C_S] (stationarity q = A_S^T [y; z_S]) ----------
         AS = np.concatenate([d.E, d.C[:, si, :]], axis=1)  # (g, ns, nx)
         U1, s1, V1 = np.linalg.svd(AS, full_matrices=True)
@@ -339,6 +421,48 @@ class ActiveSetProblem:
         out.negative = negative
         return out
 
+    def _vertex(self, d: LPData, si: np.ndarray, out: FaceSolutions) -> FaceSolutions | None:
+        """:meth:`evaluate` where ``[E; C_S]`` is square (a vertex, no tie): one batched
+        inverse (None if one of the matrices is exactly singular: the general path decides)."""
+        g, ne, m = d.n_cases, self.ne, self.m
+        A = np.concatenate([d.E, d.C[:, si, :]], axis=1)
+        try:
+            Ainv = np.linalg.inv(A)
+        except np.linalg.LinAlgError:
+            return None
+        b = -np.concatenate([d.e, d.c[:, si]], axis=1)
+        x = np.einsum("gij,gj->gi", Ainv, b)
+        lam = np.einsum("gji,gj->gi", Ainv, d.q)
+        cond = (np.max(np.sum(np.abs(A), axis=1), axis=1)
+                * np.max(np.sum(np.abs(Ainv), axis=1), axis=1))
+        ok = cond * RANK_RTOL < 1.0
+        qscale = 1.0 + np.max(np.abs(d.q), axis=1)
+        ok &= (np.max(np.abs(np.einsum("gji,gj->gi", A, lam) - d.q), axis=1) / qscale
+               <= tol.KKT_RTOL)
+        zS = lam[:, ne:]
+        norms = np.sum(np.abs(d.C), axis=2)
+        share = zS * norms[:, si]
+        mscale = np.maximum(np.max(np.abs(d.q), axis=1),
+                            np.max(np.abs(share), axis=1, initial=0.0))
+        ok &= np.all(share > tol.DEGENERATE_RTOL * mscale[:, None], axis=1)
+        vals = np.einsum("gij,gj->gi", d.C, x) + d.c
+        xscale = np.maximum(1.0, np.max(np.abs(x), axis=1))
+        rscale = np.maximum(1.0, norms * xscale[:, None])
+        free = np.ones(m, bool)
+        free[si] = False
+        viol = np.where(free[None, :], -vals / rscale, -np.inf)
+        worst = np.argmax(viol, axis=1)
+        vbad = viol[np.arange(g), worst] > tol.KKT_RTOL
+        ok &= ~vbad & np.all(np.isfinite(x), axis=1)
+        z = np.zeros((g, m))
+        z[:, si] = zS
+        out.x = np.where(ok[:, None], x, np.nan)
+        out.y = lam[:, :ne]
+        out.z = z
+        out.certified = ok
+        out.violated = np.where(vbad, worst, -1)
+        return out
+
     # -- finding the row sets -----------------------------------------------------------------
     def refine(self, d: LPData, S: np.ndarray, W: np.ndarray,
                iterations: int | None = None) -> FaceSolutions:
@@ -400,15 +524,17 @@ class ActiveSetProblem:
             return list(self._guesses.values())
 
     # -- the two verbs ----------------------------------------------------------------------
-    def solve_faces(self, P: np.ndarray) -> tuple[FaceSolutions, list[Solution | None]]:
+    def solve_faces(self, P: np.ndarray, data: LPData | None = None,
+                    ) -> tuple[FaceSolutions, list[Solution | None]]:
         """Every column of ``P``: kept guesses first (batched), then discovery case by case
         (each new certified pair of row sets tried on the cases still open). Returns the
-        face solutions and, per case, the reference solve a discovery made (else None)."""
+        face solutions and, per case, the reference solve a discovery made (else None).
+        ``data``: the cases' data if already evaluated (e.g. by a :meth:`kernel`)."""
         P = np.asarray(P, float)
         if P.ndim == 1:
             P = P[:, None]
         c = P.shape[1]
-        d = self.data(P)
+        d = self.data(P) if data is None else data
         out = FaceSolutions.empty(c, self.nx, self.ne, self.m)
         refs: list[Solution | None] = [None] * c
         open_ = np.arange(c)
@@ -467,6 +593,194 @@ class ActiveSetProblem:
         """Every column of ``P`` ((n_p, c) float): the same answers as :meth:`solve`."""
         face, refs = self.solve_faces(P)
         return [self.solution(face, j, refs[j]) for j in range(face.x.shape[0])]
+
+    # -- derivatives ---------------------------------------------------------------------------
+    def derivative_function(self, idx: tuple[int, ...]) -> ca.Function:
+        """``(p, p[idx]) -> (L, len(idx))``: the derivatives of the packed structural nonzeros
+        of the data with respect to the entries ``idx`` of ``p`` (built once per ``idx``;
+        :meth:`data_derivatives` scatters them)."""
+        key = tuple(int(i) for i in idx)
+        with self._lock:
+            fn = self._derivatives.get(key)
+        if fn is None:
+            p = self.form.p
+            packed = self._packed.call([p])[0]
+            sub = ca.SX.sym("s", len(key))
+            # the packed nonzeros as a function of the chosen entries only (forward mode)
+            pe = ca.vertcat(*[sub[key.index(i)] if i in key else p[i]
+                              for i in range(int(p.numel()))])
+            fn = ca.Function("lp_data_jacobian_" + "_".join(map(str, key)), [p, sub], [
+                ca.densify(ca.jacobian(ca.substitute(packed, p, pe), sub))])
+            with self._lock:
+                self._derivatives[key] = fn
+        return fn
+
+    def jacobians(self, P: np.ndarray, X: np.ndarray, Y: np.ndarray, idx, *,
+                  kernel: tuple[MappedFunction, tuple[int, ...]] | None = None,
+                  threads: int = 1) -> tuple[np.ndarray, np.ndarray]:
+        """``dx/dp`` of many solved cases by implicit differentiation on their row sets.
+
+        A case is *regular* when its row sets, found from ``X`` and ``Y`` by the rule of
+        :meth:`sets_from` (``W``: the rows active at the point), reproduce its point (certified,
+        to 1e-9 of the largest variable), no other row is near its bound and every second-stage
+        multiplier of ``W`` is clearly positive: then the minimum-norm point is a smooth
+        function of ``p`` on ``E x + e = 0, C_S x + c_S = 0, C_W x + c_W = 0`` and::
+
+            [[D, -A^T], [A, 0]] [dx; dnu] = [dA^T nu; db - dA x]
+
+        gives the derivative (``D`` selects the forces). Where the optimum is tied, a parameter
+        that breaks the tie (the stationarity ``q = A_S^T [y; z_S]`` cannot be kept) gets NaN, as
+        :func:`invstat.sensitivity` reports it.
+
+        Parameters
+        ----------
+        P : (n_p, c) float
+        X : (c, nx) float
+            Decision variables (NaN: no solution).
+        Y : (c, n_multipliers) float
+            Their multipliers, stacked by block.
+        idx : sequence of int
+            Entries of ``p``.
+        kernel : optional
+            A :meth:`kernel` with ``wrt=idx`` and the entries it takes (else the general
+            functions of ``p``).
+        threads : int
+            Map threads of the kernel.
+
+        Returns
+        -------
+        J : (c, nx, q) float
+            NaN for a case that is not regular.
+        regular : (c,) bool
+        """
+        P = np.asarray(P, float)
+        c, nx, ne, m = P.shape[1], self.nx, self.ne, self.m
+        q = len(idx)
+        J = np.full((c, nx, q), np.nan)
+        regular = np.zeros(c, bool)
+        solved = np.all(np.isfinite(X), axis=1) & np.all(np.isfinite(Y), axis=1)
+        rows = np.flatnonzero(solved)
+        if not rows.size:
+            return J, regular
+        if kernel is not None:
+            fn_k, inputs = kernel
+            packed, dpacked = fn_k(np.ascontiguousarray(P[list(inputs)][:, rows].T), threads)
+            d = self.unpack(packed)
+            dq, dE, de, dC, dc = self.unpack_derivatives(dpacked, q)
+        else:
+            d = self.data(P[:, rows])
+            fn = self.derivative_function(tuple(idx))
+            Pr = np.asfortranarray(P[:, rows])
+            dp = np.asarray(self.mapped(fn, rows.size)(Pr, Pr[list(idx), :]), float)
+            dq, dE, de, dC, dc = self.unpack_derivatives(
+                dp.reshape(-1, rows.size, q).transpose(1, 2, 0).reshape(rows.size, -1), q)
+        _, Z = self._kind_multipliers_many(Y[rows])
+        Xs = X[rows]
+        norms = np.sum(np.abs(d.C), axis=2)
+        share = Z * norms
+        mscale = np.maximum(np.max(np.abs(d.q), axis=1), np.max(np.abs(share), axis=1))
+        S = share > tol.DEGENERATE_RTOL * mscale[:, None]
+        vals = np.einsum("gij,gj->gi", d.C, Xs) + d.c
+        xscale = np.maximum(1.0, np.max(np.abs(Xs), axis=1))
+        rscale = np.maximum(1.0, norms * xscale[:, None])
+        W = ~S & (vals <= tol.ACTIVE_RTOL * rscale)
+        near = ~S & ~W & (vals <= tol.NEAR_ACTIVE_RTOL * rscale)
+        keys = np.packbits(np.concatenate([S, W], axis=1), axis=1)
+        _, first, inverse = np.unique(keys.view(np.dtype((np.void, keys.shape[1]))).ravel(),
+                                      return_index=True, return_inverse=True)
+        fi = self.force_index
+        whole = first.size == 1
+        for u, f in enumerate(first):
+            grp = np.arange(rows.size) if whole else np.flatnonzero(inverse.ravel() == u)
+            Sg, Wg = S[f], W[f]
+            dg = d if whole else d.take(grp)
+            dCg = dC if whole else dC[grp]
+            dEg = dE if whole else dE[grp]
+            res = self.evaluate(dg, Sg, Wg)
+            si, wi = np.flatnonzero(Sg), np.flatnonzero(Wg)
+            ns, r = ne + si.size, ne + si.size + wi.size
+            ok = res.certified & ~near[grp].any(axis=1)
+            ok &= (np.max(np.abs(res.x - Xs[grp]), axis=1, initial=0.0)
+                   <= 1e-9 * xscale[grp])
+            if not ok.any():
+                continue
+            A = np.concatenate([dg.E, dg.C[:, si, :], dg.C[:, wi, :]], axis=1)  # (g, r, nx)
+            x = np.where(np.isfinite(res.x), res.x, 0.0)
+            # db - dA x, row by row of A (contractions of dE, dC: no copies of them)
+            dEx = np.einsum("geik,gi->gek", dEg, x)
+            dCx = np.einsum("gmik,gi->gmk", dCg, x)
+            dcg = dc if whole else dc[grp]
+            deg = de if whole else de[grp]
+            rhs2 = -np.concatenate([deg + dEx, (dcg + dCx)[:, si], (dcg + dCx)[:, wi]], axis=1)
+            if r == nx and not res.tied.any():  # a vertex: A dx = db - dA x
+                Asafe = np.where(ok[:, None, None], A, np.eye(nx)[None])
+                dx = np.linalg.solve(Asafe, rhs2)
+                J[rows[grp[ok]]] = dx[ok]
+                regular[rows[grp[ok]]] = True
+                continue
+            Dx = np.zeros_like(x)
+            Dx[:, fi] = x[:, fi]
+            # nu: A^T nu = D x (least squares; exact where certified)
+            At = np.transpose(A, (0, 2, 1))
+            nu = np.einsum("gri,gi->gr", np.linalg.pinv(At), Dx)
+            if wi.size:  # second-stage multipliers of W clearly positive
+                fscale = np.maximum(np.max(np.abs(x[:, fi]), axis=1), 1.0)
+                ok &= np.all(nu[:, ns:] * norms[grp][:, wi]
+                             > tol.DEGENERATE_RTOL * fscale[:, None], axis=1)
+            D = np.zeros((nx, nx))
+            D[fi, fi] = 1.0
+            K = np.zeros((grp.size, nx + r, nx + r))
+            K[:, :nx, :nx] = D
+            K[:, :nx, nx:] = -At
+            K[:, nx:, :nx] = A
+            nu_m = np.zeros((grp.size, m))
+            nu_m[:, si] = nu[:, ne:ns]
+            nu_m[:, wi] = nu[:, ns:]
+            dAt_nu = (np.einsum("geik,ge->gik", dEg, nu[:, :ne])
+                      + np.einsum("gmik,gm->gik", dCg, nu_m))
+            rhs = np.concatenate([dAt_nu, rhs2], axis=1)
+            Ksafe = np.where(ok[:, None, None], K, np.eye(nx + r)[None])
+            sol = np.linalg.solve(Ksafe, rhs)
+            dx = sol[:, :nx, :]
+            # a tie kept: q + dq = (A_S + dA_S)^T (lam + dlam) solvable to first order
+            if res.tied.any():
+                AS = A[:, :ns, :]
+                dqg = dq if whole else dq[grp]
+                t = dqg - (np.einsum("geik,ge->gik", dEg, res.y)
+                           + np.einsum("gmik,gm->gik", dCg, res.z))  # (g, nx, q)
+                ASt = np.transpose(AS, (0, 2, 1))
+                coef = np.einsum("gri,gik->grk", np.linalg.pinv(ASt), t)
+                miss = np.max(np.abs(t - np.einsum("gir,grk->gik", ASt, coef)), axis=1)
+                tscale = 1.0 + np.max(np.abs(dqg), axis=1) + np.max(np.abs(t), axis=1)
+                broken = miss > 1e-9 * tscale  # (g, q)
+                dx = np.where(broken[:, None, :], np.nan, dx)
+            J[rows[grp[ok]]] = dx[ok]
+            regular[rows[grp[ok]]] = True
+        return J, regular
+
+    def stack_many(self, y: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """(c, n_multipliers): :meth:`Formulation.multipliers_from_kinds` of many cases."""
+        eq_pos, in_pos, r0 = [], [], 0
+        for b, dim in zip(self.form.blocks, self.form.block_sizes, strict=True):
+            (eq_pos if b.kind == "zero" else in_pos).extend(range(r0, r0 + dim))
+            r0 += dim
+        out = np.zeros((y.shape[0], r0))
+        out[:, eq_pos] = y
+        out[:, in_pos] = z
+        return out
+
+    def _kind_multipliers_many(self, Y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(c, ne), (c, m): :meth:`Formulation.kind_multipliers` of many stacked vectors."""
+        eq_, in_, r0 = [], [], 0
+        for b, dim in zip(self.form.blocks, self.form.block_sizes, strict=True):
+            if b.kind == "zero":
+                eq_.append(Y[:, r0:r0 + dim])
+            elif b.kind == "nonneg":
+                in_.append(Y[:, r0:r0 + dim])
+            r0 += dim
+        c = Y.shape[0]
+        return (np.concatenate(eq_, axis=1) if eq_ else np.zeros((c, 0)),
+                np.concatenate(in_, axis=1) if in_ else np.zeros((c, 0)))
 
     # -- the one KKT residual -----------------------------------------------------------------
     def kkt_residual(self, p, x, multipliers) -> float:
