@@ -296,3 +296,93 @@ def test_fallback_counted_and_equal_to_reference():
             assert one.solver == "active_set"
     face, _ = lp_of(cp).solve_faces(chunk.P)  # type: ignore[union-attr]
     np.testing.assert_array_equal(face.certified, ~built_to_fail)
+
+
+# -- Jacobians --------------------------------------------------------------------------------
+JAC_WRT = ["dtr", "pitch_left", "loads.bite_right_first_molar.magnitude"]
+
+
+def central_difference(model, name, plan, key, h, options=None) -> np.ndarray:
+    eq = invstat.equilibrium(model)
+    p0 = eq.parameter_vector(plan)
+    j = eq.index(key)
+    out = []
+    for sign in (1.0, -1.0):
+        p = p0.copy()
+        p[j] += sign * h
+        values = dict(zip(eq.p_names, p, strict=True))
+        res = invstat.solve(model, name, plan={k: v for k, v in values.items() if "." not in k},
+                            params={k: v for k, v in values.items() if "." in k},
+                            options=options)
+        out.append(res.x)
+    return (out[0] - out[1]) / (2 * h)
+
+
+@pytest.mark.parametrize("name", LP)
+def test_batch_jacobians_equal_sensitivity_and_differences(name):
+    """jacobian_batch of the LP criteria (the compiled solver's implicit differentiation on
+    the certified row sets) on a dtr x drot grid of the default model: equal to
+    invstat.sensitivity case by case (NaN where the parameter splits a tie, as sensitivity
+    reports it) and to central finite differences; and computed by the batched path (every
+    case regular)."""
+    model = invstat.load_model("default")
+    X = np.array([[dtr, drot] for dtr in (-7.0, -1.0, 4.0) for drot in (-3.0, 2.5)])
+    _, J = invstat.jacobian_batch(model, name, X, keys=["dtr", "drot"], wrt=JAC_WRT)
+    n = len(model.muscles)
+    J = J.to_numpy().reshape(len(X), n, len(JAC_WRT))
+    cp, eq = problem(model, name)
+    lp = lp_of(cp)
+    assert lp is not None
+    names = ("dtr", "drot")
+    chunk = CaseChunk(tuple(eq.index(k) for k in names), names, eq.parameter_vector(), X)
+    res = cp.solve_many(chunk)
+    _, regular = lp.jacobians(chunk.P, res.variables, res.multipliers,
+                              [eq.index(w) for w in JAC_WRT])
+    assert regular.all()
+    for i, (dtr, drot) in enumerate(X):
+        plan = {"dtr": float(dtr), "drot": float(drot)}
+        s = invstat.sensitivity(model, name, plan=plan, params=JAC_WRT)
+        Js = np.asarray(s.jacobian).reshape(n, len(JAC_WRT))
+        np.testing.assert_array_equal(np.isnan(J[i]), np.isnan(Js))
+        scale = np.nanmax(np.abs(Js)) + 1e-300
+        np.testing.assert_allclose(J[i], Js, rtol=0, atol=1e-10 * scale, equal_nan=True)
+        for j, key in enumerate(JAC_WRT):
+            if np.isnan(J[i][:, j]).any():
+                assert name == "min_force" and key == "pitch_left"  # splits the masseter tie
+                continue
+            h = 1e-3 if key.startswith("loads") else 1e-5
+            fd = central_difference(model, name, plan, key, h)
+            np.testing.assert_allclose(J[i][:, j], fd, rtol=1e-6,
+                                       atol=1e-6 * max(1.0, float(np.max(np.abs(fd)))))
+    if name == "min_force":
+        assert np.isnan(J[:, :, 1]).any() and np.isfinite(J[:, :, [0, 2]]).all()
+    else:
+        assert np.isfinite(J).all()
+
+
+def test_batch_jacobians_ties_and_bounds():
+    """Mirrored levers with binding upper bounds (min_force: the minimum-norm split of a tied
+    pair, a tie kept by every parameter here) and min_max_activation with a zero-arm muscle
+    (free between 0 and the common activation): batch equals sensitivity."""
+    model = mirrored_model([30.0, 20.0, 10.0], [1.0, 2.0, 4.0], bite=100.0)
+    wrt = ["loads.bite.magnitude", "muscles.m0r.pcsa"]
+    data = hinge_dict([vertical_muscle(30.0, x=10.0, pcsa=2.0, max_stress=40.0),
+                       vertical_muscle(0.0, x=-10.0, pcsa=2.0, max_stress=40.0),
+                       vertical_muscle(20.0, x=-20.0, pcsa=1.0, max_stress=40.0)])
+    other = invstat.model_from_dict(data)
+    for mdl, name, options, keys in ((model, "min_force", {"upper_bounds": True}, wrt),
+                                     (other, "min_max_activation", {},
+                                      ["loads.bite.magnitude", "muscles.m2.pcsa"])):
+        X = np.array([[90.0], [100.0], [110.0]])
+        _, J = invstat.jacobian_batch(mdl, name, X, keys=["loads.bite.magnitude"], wrt=keys,
+                                      options=options)
+        n = len(mdl.muscles)
+        J = J.to_numpy().reshape(len(X), n, len(keys))
+        for i, b in enumerate(X[:, 0]):
+            s = invstat.sensitivity(mdl, name, params=keys, options=options,
+                                    values={"loads.bite.magnitude": float(b)})
+            Js = np.asarray(s.jacobian).reshape(n, len(keys))
+            np.testing.assert_allclose(J[i], Js, rtol=0, atol=1e-10 * (np.nanmax(np.abs(Js))),
+                                       equal_nan=True)
+        print(name, "finite Jacobian entries:", int(np.isfinite(J).sum()), "of", J.size)
+        assert np.isfinite(J[:, :, 0]).all()  # the bite magnitude keeps every tie
