@@ -23,6 +23,10 @@ sweep-1M          ``invstat sweep`` of 1,002,501 cases to Parquet (wall time and
 <conic name>      ``solve_batch`` of a criterion solved by Clarabel; baseline: a per-case
                   Python loop that rebuilds and solves the cvxpy problem (Clarabel).
 <ipopt name>      the same for criteria solved by Ipopt (cvxpy baseline with power cones).
+lp:<name>         ``solve_batch`` of an LP criterion with the minimum-norm tie-break (the compiled
+                  LP solver, steady state after one untimed run of the same size); baseline:
+                  the same batch with ``backend="clarabel"`` (the reference backend).
+lp:<name>+jacobian  the same with ``jacobian_batch`` (3 parameters).
 <name>+jacobian   ``jacobian_batch`` of an optimisation criterion (3 parameters: dtr,
                   pitch_left, the bite magnitude) on a dtr x drot grid; baseline:
                   ``invstat.sensitivity`` case by case.
@@ -296,7 +300,56 @@ def m_study_naive(_n):
     return {"cases": len(rows) * len(ALL_CRITERIA), "seconds": dt}
 
 
-MEASURES = {"spring": m_spring, "spring_naive": m_spring_naive, "sweep_1m": m_sweep_1m,
+# -- compiled LP solver rows (issue 15, LP part: min_force, min_max_activation) -------------------
+#: The LP criteria with the minimum-norm tie-break, solved by the compiled LP solver under
+#: backend="auto"; the reference is the same batch with backend="clarabel".
+LP_CRITERIA = ["min_force", "min_max_activation"]
+
+
+def m_lp(n, name, backend="auto", jac=False):
+    """``solve_batch`` (``jac``: ``jacobian_batch``, 3 parameters) of an LP criterion on a dtr x
+    drot grid, after one untimed run of the same size (JIT, maps and active-set guesses
+    built: the steady state of a long study). ``backend="clarabel"``: the reference."""
+    import invstat
+
+    model = invstat.load_model("default")
+    X = _grid(n)
+    opts = {"backend": backend}
+
+    def run():
+        if jac:
+            return invstat.jacobian_batch(model, name, X, keys=["dtr", "drot"],
+                                          wrt=JACOBIAN_WRT, options=opts, diagnostics=True)
+        return invstat.solve_batch(model, name, X, keys=["dtr", "drot"], options=opts,
+                                   diagnostics=True)
+
+    t0 = time.perf_counter()
+    run()
+    first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    out = run()
+    dt = time.perf_counter() - t0
+    d = out[-1]
+    return {"cases": len(X), "seconds": dt, "first_run_s": first, "method": d.method,
+            "optimal": int((d.table["status"] == "optimal").sum()),
+            "nonunique": int(d.table["nonunique"].sum())}
+
+
+def lp_rows(q: bool) -> list:
+    """The compiled-LP rows: compiled vs the reference backend forced, forces and Jacobians."""
+    rows = []
+    for name in LP_CRITERIA:
+        rows.append((f"lp:{name}", {"measure": "lp", "n": 2000 if q else 40_000, "name": name},
+                     {"measure": "lp", "n": 40 if q else 300, "name": name,
+                      "backend": "clarabel"}))
+        rows.append((f"lp:{name}+jacobian",
+                     {"measure": "lp", "n": 2000 if q else 40_000, "name": name, "jac": True},
+                     {"measure": "lp", "n": 20 if q else 100, "name": name,
+                      "backend": "clarabel", "jac": True}))
+    return rows
+
+
+MEASURES = {"lp": m_lp, "spring": m_spring, "spring_naive": m_spring_naive, "sweep_1m": m_sweep_1m,
             "criterion": m_criterion, "cvxpy": m_cvxpy, "study": m_study,
             "study_naive": m_study_naive, "opt_jacobian": m_opt_jacobian,
             "sensitivity_loop": m_sensitivity_loop}
@@ -376,6 +429,7 @@ def main(argv=None) -> int:
                           {"measure": "opt_jacobian", "n": 60 if q else 400, "name": name},
                           {"measure": "sensitivity_loop", "n": 10 if q else 60,
                            "name": name}))
+    rows_spec += lp_rows(q)  # compiled LP solver vs the reference backend (issue 15)
     rows_spec.append(("study", {"measure": "study", "_n": 0},
                       {"measure": "study_naive", "_n": 0}))
     if args.only:
@@ -411,7 +465,8 @@ def main(argv=None) -> int:
             note.append(f"compile {b['compile_s']:.2f} s; DataFrame path "
                         f"{b['dataframe_cases_per_s']:,.0f}/s")
         if "method" in b:
-            note.append(b["method"])
+            note.append(b["method"] + (f" (first run {b['first_run_s']:.2f} s)"
+                                       if "first_run_s" in b else ""))
         if "file_mb" in b:
             note.append(f"{b['cases']:,} cases in {b['seconds']:.2f} s, {b['file_mb']:.0f} MB")
         if n and "check_max_rel_diff" in n:

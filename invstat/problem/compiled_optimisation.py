@@ -463,8 +463,8 @@ class CompiledOptimisation(CompiledProblem):
         P = chunk.P
         c = chunk.n_cases
         form = self.form
-        fn, inputs = lp.kernel(chunk.index, chunk.base, (), jit)
-        data = lp.unpack(fn(np.ascontiguousarray(P[list(inputs)].T), threads)[0])
+        k = lp.kernel(chunk.index, chunk.base, (), jit)
+        data = lp.unpack(k.fn(np.ascontiguousarray(P[list(k.inputs)].T), threads)[0])
         face, refs = lp.solve_faces(P, data)
         ok = face.certified.copy()
         X = face.x.copy()

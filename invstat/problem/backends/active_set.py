@@ -61,8 +61,8 @@ from invstat.problem.backends.base import Backend, Solution
 from invstat.problem.backends.clarabel import ClarabelProblem
 from invstat.problem.jit import MappedFunction
 
-__all__ = ["GUESSES", "ActiveSetBackend", "ActiveSetProblem", "FaceSolutions", "LPData",
-           "eligible"]
+__all__ = ["GUESSES", "ActiveSetBackend", "ActiveSetProblem", "FaceSolutions", "Kernel",
+           "LPData", "SparseDerivative", "eligible"]
 
 #: Certified row-set pairs kept per compiled problem and tried first on every case.
 GUESSES = 8
@@ -168,6 +168,58 @@ class FaceSolutions:
             getattr(self, name)[rows] = getattr(other, name)
 
 
+@dataclass(frozen=True)
+class Kernel:
+    """A data kernel of :meth:`ActiveSetProblem.kernel`.
+
+    Attributes
+    ----------
+    fn : MappedFunction
+        Rows of the taken entries of ``p`` -> packed data ``(c, L)`` and, with ``wrt``, the
+        derivatives of its rows :attr:`drows` ``(c, len(drows) * q)`` (column-major).
+    inputs : tuple of int
+        The entries of ``p`` it takes, in order.
+    drows : (k,) int
+        The packed rows whose derivatives are not structurally zero.
+    """
+
+    fn: MappedFunction
+    inputs: tuple[int, ...]
+    drows: np.ndarray
+
+
+@dataclass(frozen=True)
+class SparseDerivative:
+    """The derivative of one data matrix (``(nr, nc)`` per case) with respect to ``q``
+    parameters, kept as its structural nonzeros: ``values (c, nnz, q)`` at ``rows``, ``cols``."""
+
+    values: np.ndarray
+    rows: np.ndarray
+    cols: np.ndarray
+    shape: tuple[int, int]
+
+    def take(self, grp) -> SparseDerivative:
+        return SparseDerivative(self.values[grp], self.rows, self.cols, self.shape)
+
+    def times(self, x: np.ndarray) -> np.ndarray:
+        """``(c, nr, q)``: ``dM x`` for ``x`` ((c, nc))."""
+        R = np.zeros((self.shape[0], self.rows.size))
+        R[self.rows, np.arange(self.rows.size)] = 1.0
+        return np.einsum("rl,glk->grk", R, self.values * x[:, self.cols, None])
+
+    def rtimes(self, v: np.ndarray) -> np.ndarray:
+        """``(c, nc, q)``: ``dM^T v`` for ``v`` ((c, nr))."""
+        R = np.zeros((self.shape[1], self.cols.size))
+        R[self.cols, np.arange(self.cols.size)] = 1.0
+        return np.einsum("rl,glk->grk", R, self.values * v[:, self.rows, None])
+
+    def vector(self) -> np.ndarray:
+        """``(c, nr, q)`` of a one-column matrix (dense)."""
+        out = np.zeros((self.values.shape[0], self.shape[0], self.values.shape[2]))
+        out[:, self.rows, :] = self.values
+        return out
+
+
 def _svd_rank_ok(s: np.ndarray, r: int) -> np.ndarray:
     """(g,) bool: ``r`` singular values ``s`` ((g, k)), all of them clearly nonzero."""
     if r == 0:
@@ -215,12 +267,11 @@ class ActiveSetProblem:
             cols = np.repeat(np.arange(sp.size2()), np.diff(np.asarray(sp.colind())))
             self._patterns.append((sp.size1(), sp.size2(), rows, cols.astype(np.intp)))
         self._maps: dict[tuple[str, int], ca.Function] = {}
-        self._kernels: dict[tuple, MappedFunction] = {}
+        self._kernels: dict[tuple, Kernel] = {}
         self.nx, self.ne, self.m = form.nx, int(e.numel()), int(c.numel())
         self.force_index = np.asarray(form.force_index, np.intp)
         self.reference = reference if reference is not None else ClarabelProblem(form)
         self._guesses: OrderedDict[bytes, tuple[np.ndarray, np.ndarray]] = OrderedDict()
-        self._derivatives: dict[tuple[int, ...], ca.Function] = {}
         self._lock = threading.Lock()
 
     # -- data ------------------------------------------------------------------------------
@@ -234,17 +285,17 @@ class ActiveSetProblem:
         return self.unpack(packed.T)
 
     def kernel(self, index: tuple[int, ...], base: np.ndarray, wrt: tuple[int, ...] = (),
-               jit: bool = False) -> tuple[MappedFunction, tuple[int, ...]]:
+               jit: bool = False) -> Kernel:
         """The packed data (and, with ``wrt``, its derivatives with respect to those entries of
         ``p``) as a :class:`~invstat.problem.jit.MappedFunction` of the entries ``index`` and
         ``wrt`` only, every other entry folded in from ``base`` (built once per key, JIT with
-        ``jit``). Returns the function and the entries of ``p`` it takes, in order."""
+        ``jit``)."""
         inputs = tuple(sorted(set(index) | set(wrt)))
         key = (inputs, tuple(wrt), np.asarray(base, float).tobytes(), bool(jit))
         with self._lock:
             got = self._kernels.get(key)
         if got is not None:
-            return got, inputs
+            return got
         p = self.form.p
         x = ca.SX.sym("x", len(inputs))
         pos = {i: j for j, i in enumerate(inputs)}
@@ -252,15 +303,18 @@ class ActiveSetProblem:
                           for i in range(int(p.numel()))])
         packed = self._packed.call([pe])[0]
         outs = [packed]
+        drows = np.zeros(0, np.intp)
         if wrt:
-            outs.append(ca.jacobian(packed, ca.vertcat(*[x[pos[i]] for i in wrt])))
+            Jp = ca.jacobian(packed, ca.vertcat(*[x[pos[i]] for i in wrt]))
+            drows = np.unique(np.asarray(Jp.sparsity().row(), np.intp))
+            outs.append(Jp[drows.tolist(), :] if drows.size else ca.SX(0, len(wrt)))
         label = f"invstat_lp_{abs(hash(key)) % 10**10}"
-        fn = MappedFunction(label, x, outs, jit)
+        k = Kernel(MappedFunction(label, x, outs, jit), inputs, drows)
         with self._lock:
-            self._kernels[key] = fn
+            self._kernels[key] = k
             while len(self._kernels) > 16:
                 self._kernels.pop(next(iter(self._kernels)))
-        return fn, inputs
+        return k
 
     def unpack(self, packed: np.ndarray) -> LPData:
         """:class:`LPData` from ``(c, L)`` packed nonzeros (the kernel's first output)."""
@@ -274,19 +328,20 @@ class ActiveSetProblem:
         q, E, e, C, c0 = arrays
         return LPData(q=q[:, :, 0], E=E, e=e[:, :, 0], C=C, c=c0[:, :, 0])
 
-    def unpack_derivatives(self, dpacked: np.ndarray, q: int):
-        """``(dq, dE, de, dC, dc)`` ((c, ..., q) float) from ``(c, L * q)`` packed derivatives
-        (the kernel's second output, column-major per case)."""
+    def unpack_derivatives(self, dpacked: np.ndarray, q: int, drows: np.ndarray,
+                           ) -> list[SparseDerivative]:
+        """``[dq, dE, de, dC, dc]`` as :class:`SparseDerivative` from ``(c, k * q)`` packed
+        derivatives of the packed rows ``drows`` (column-major per case)."""
         c = dpacked.shape[0]
-        D = dpacked.reshape(c, q, -1).transpose(0, 2, 1)  # (c, L, q)
+        D = dpacked.reshape(c, q, -1).transpose(0, 2, 1)  # (c, k, q)
+        where = {int(r): j for j, r in enumerate(drows)}
         parts, r0 = [], 0
         for nr, nc, prow, pcol in self._patterns:
-            a = np.zeros((c, nr, nc, q))
-            a[:, prow, pcol, :] = D[:, r0:r0 + prow.size, :]
+            local = [j for j in range(prow.size) if r0 + j in where]
+            take = [where[r0 + j] for j in local]
+            parts.append(SparseDerivative(D[:, take, :], prow[local], pcol[local], (nr, nc)))
             r0 += prow.size
-            parts.append(a)
-        dq, dE, de, dC, dc = parts
-        return dq[:, :, 0, :], dE, de[:, :, 0, :], dC, dc[:, :, 0, :]
+        return parts
 
     def mapped(self, fn: ca.Function, c: int) -> ca.Function:
         """``fn`` mapped over ``c`` cases (kept: building a map costs more than a call)."""
@@ -595,28 +650,8 @@ class ActiveSetProblem:
         return [self.solution(face, j, refs[j]) for j in range(face.x.shape[0])]
 
     # -- derivatives ---------------------------------------------------------------------------
-    def derivative_function(self, idx: tuple[int, ...]) -> ca.Function:
-        """``(p, p[idx]) -> (L, len(idx))``: the derivatives of the packed structural nonzeros
-        of the data with respect to the entries ``idx`` of ``p`` (built once per ``idx``;
-        :meth:`data_derivatives` scatters them)."""
-        key = tuple(int(i) for i in idx)
-        with self._lock:
-            fn = self._derivatives.get(key)
-        if fn is None:
-            p = self.form.p
-            packed = self._packed.call([p])[0]
-            sub = ca.SX.sym("s", len(key))
-            # the packed nonzeros as a function of the chosen entries only (forward mode)
-            pe = ca.vertcat(*[sub[key.index(i)] if i in key else p[i]
-                              for i in range(int(p.numel()))])
-            fn = ca.Function("lp_data_jacobian_" + "_".join(map(str, key)), [p, sub], [
-                ca.densify(ca.jacobian(ca.substitute(packed, p, pe), sub))])
-            with self._lock:
-                self._derivatives[key] = fn
-        return fn
-
     def jacobians(self, P: np.ndarray, X: np.ndarray, Y: np.ndarray, idx, *,
-                  kernel: tuple[MappedFunction, tuple[int, ...]] | None = None,
+                  kernel: Kernel | None = None,
                   threads: int = 1) -> tuple[np.ndarray, np.ndarray]:
         """``dx/dp`` of many solved cases by implicit differentiation on their row sets.
 
@@ -662,18 +697,13 @@ class ActiveSetProblem:
         rows = np.flatnonzero(solved)
         if not rows.size:
             return J, regular
-        if kernel is not None:
-            fn_k, inputs = kernel
-            packed, dpacked = fn_k(np.ascontiguousarray(P[list(inputs)][:, rows].T), threads)
-            d = self.unpack(packed)
-            dq, dE, de, dC, dc = self.unpack_derivatives(dpacked, q)
-        else:
-            d = self.data(P[:, rows])
-            fn = self.derivative_function(tuple(idx))
-            Pr = np.asfortranarray(P[:, rows])
-            dp = np.asarray(self.mapped(fn, rows.size)(Pr, Pr[list(idx), :]), float)
-            dq, dE, de, dC, dc = self.unpack_derivatives(
-                dp.reshape(-1, rows.size, q).transpose(1, 2, 0).reshape(rows.size, -1), q)
+        if kernel is None:
+            kernel = self.kernel(tuple(range(int(self.form.p.numel()))), P[:, 0], tuple(idx))
+        packed, dpacked = kernel.fn(np.ascontiguousarray(P[list(kernel.inputs)][:, rows].T),
+                                    threads)
+        d = self.unpack(packed)
+        dq_s, dE_s, de_s, dC_s, dc_s = self.unpack_derivatives(dpacked, q, kernel.drows)
+        dq, de, dc = (v.vector() for v in (dq_s, de_s, dc_s))
         _, Z = self._kind_multipliers_many(Y[rows])
         Xs = X[rows]
         norms = np.sum(np.abs(d.C), axis=2)
@@ -694,8 +724,8 @@ class ActiveSetProblem:
             grp = np.arange(rows.size) if whole else np.flatnonzero(inverse.ravel() == u)
             Sg, Wg = S[f], W[f]
             dg = d if whole else d.take(grp)
-            dCg = dC if whole else dC[grp]
-            dEg = dE if whole else dE[grp]
+            dCg = dC_s if whole else dC_s.take(grp)
+            dEg = dE_s if whole else dE_s.take(grp)
             res = self.evaluate(dg, Sg, Wg)
             si, wi = np.flatnonzero(Sg), np.flatnonzero(Wg)
             ns, r = ne + si.size, ne + si.size + wi.size
@@ -707,8 +737,8 @@ class ActiveSetProblem:
             A = np.concatenate([dg.E, dg.C[:, si, :], dg.C[:, wi, :]], axis=1)  # (g, r, nx)
             x = np.where(np.isfinite(res.x), res.x, 0.0)
             # db - dA x, row by row of A (contractions of dE, dC: no copies of them)
-            dEx = np.einsum("geik,gi->gek", dEg, x)
-            dCx = np.einsum("gmik,gi->gmk", dCg, x)
+            dEx = dEg.times(x)
+            dCx = dCg.times(x)
             dcg = dc if whole else dc[grp]
             deg = de if whole else de[grp]
             rhs2 = -np.concatenate([deg + dEx, (dcg + dCx)[:, si], (dcg + dCx)[:, wi]], axis=1)
@@ -722,7 +752,9 @@ class ActiveSetProblem:
             Dx[:, fi] = x[:, fi]
             # nu: A^T nu = D x (least squares; exact where certified)
             At = np.transpose(A, (0, 2, 1))
-            nu = np.einsum("gri,gi->gr", np.linalg.pinv(At), Dx)
+            Q, R = np.linalg.qr(At)  # (g, nx, r), (g, r, r): A full row rank where certified
+            Rsafe = np.where(ok[:, None, None], R, np.eye(r)[None])
+            nu = np.linalg.solve(Rsafe, np.einsum("gir,gi->gr", Q, Dx)[..., None])[..., 0]
             if wi.size:  # second-stage multipliers of W clearly positive
                 fscale = np.maximum(np.max(np.abs(x[:, fi]), axis=1), 1.0)
                 ok &= np.all(nu[:, ns:] * norms[grp][:, wi]
@@ -736,8 +768,7 @@ class ActiveSetProblem:
             nu_m = np.zeros((grp.size, m))
             nu_m[:, si] = nu[:, ne:ns]
             nu_m[:, wi] = nu[:, ns:]
-            dAt_nu = (np.einsum("geik,ge->gik", dEg, nu[:, :ne])
-                      + np.einsum("gmik,gm->gik", dCg, nu_m))
+            dAt_nu = dEg.rtimes(nu[:, :ne]) + dCg.rtimes(nu_m)
             rhs = np.concatenate([dAt_nu, rhs2], axis=1)
             Ksafe = np.where(ok[:, None, None], K, np.eye(nx + r)[None])
             sol = np.linalg.solve(Ksafe, rhs)
@@ -746,11 +777,10 @@ class ActiveSetProblem:
             if res.tied.any():
                 AS = A[:, :ns, :]
                 dqg = dq if whole else dq[grp]
-                t = dqg - (np.einsum("geik,ge->gik", dEg, res.y)
-                           + np.einsum("gmik,gm->gik", dCg, res.z))  # (g, nx, q)
-                ASt = np.transpose(AS, (0, 2, 1))
-                coef = np.einsum("gri,gik->grk", np.linalg.pinv(ASt), t)
-                miss = np.max(np.abs(t - np.einsum("gir,grk->gik", ASt, coef)), axis=1)
+                t = dqg - (dEg.rtimes(res.y) + dCg.rtimes(res.z))  # (g, nx, q)
+                Q1, _ = np.linalg.qr(np.transpose(AS, (0, 2, 1)))  # range of A_S^T
+                miss = np.max(np.abs(t - np.einsum("gir,grk->gik", Q1,
+                                                   np.einsum("gir,gik->grk", Q1, t))), axis=1)
                 tscale = 1.0 + np.max(np.abs(dqg), axis=1) + np.max(np.abs(t), axis=1)
                 broken = miss > 1e-9 * tscale  # (g, q)
                 dx = np.where(broken[:, None, :], np.nan, dx)
