@@ -153,6 +153,8 @@ class FaceSolutions:
     W: np.ndarray
     violated: np.ndarray
     negative: np.ndarray
+    #: (c, nx, nx) inverse of ``[E; C_S]`` where the evaluation took the vertex path
+    inverse: np.ndarray | None = None
 
     @classmethod
     def empty(cls, c: int, nx: int, ne: int, m: int) -> FaceSolutions:
@@ -397,7 +399,7 @@ class ActiveSetProblem:
         # -- stage 2: minimum |F|^2 on E x + e = 0, C_S x + c_S = 0, C_W x + c_W = 0 ----------
         A = np.concatenate([AS, d.C[:, wi, :]], axis=1)  # (g, r, nx)
         b = -np.concatenate([d.e, d.c[:, si], d.c[:, wi]], axis=1)
-        U2, s2, V2 = np.linalg.svd(A, full_matrices=True)
+        U2, s2, V2 = (U1, s1, V1) if not wi.size else np.linalg.svd(A, full_matrices=True)
         ok &= _svd_rank_ok(s2, r)
         s2c = np.where(s2 > 0, s2, 1.0)
         Vr = V2[:, :r, :]
@@ -460,7 +462,7 @@ class ActiveSetProblem:
                                     np.maximum(vals, 0.0)[:, :, None]
                                     / np.maximum(-sign * Cd, 1e-300), np.inf)
                     smax = np.min(step, axis=1, initial=np.inf)  # (g, k)
-                    smax = np.where(np.isfinite(smax), smax, 0.0)
+                    smax = np.where(np.isfinite(smax), smax, 1e300)  # unbounded: wide
                     width = np.maximum(width, np.max(np.where(dF > FORCE_PART, smax * dF, 0.0),
                                                      axis=1, initial=0.0))
             nonunique = tied & (width > tol.NONUNIQUE_RTOL * fscale)
@@ -516,6 +518,7 @@ class ActiveSetProblem:
         out.z = z
         out.certified = ok
         out.violated = np.where(vbad, worst, -1)
+        out.inverse = Ainv
         return out
 
     # -- finding the row sets -----------------------------------------------------------------
@@ -743,8 +746,11 @@ class ActiveSetProblem:
             deg = de if whole else de[grp]
             rhs2 = -np.concatenate([deg + dEx, (dcg + dCx)[:, si], (dcg + dCx)[:, wi]], axis=1)
             if r == nx and not res.tied.any():  # a vertex: A dx = db - dA x
-                Asafe = np.where(ok[:, None, None], A, np.eye(nx)[None])
-                dx = np.linalg.solve(Asafe, rhs2)
+                if res.inverse is not None:
+                    dx = np.einsum("gij,gjk->gik", res.inverse, rhs2)
+                else:
+                    Asafe = np.where(ok[:, None, None], A, np.eye(nx)[None])
+                    dx = np.linalg.solve(Asafe, rhs2)
                 J[rows[grp[ok]]] = dx[ok]
                 regular[rows[grp[ok]]] = True
                 continue
@@ -778,7 +784,7 @@ class ActiveSetProblem:
                 AS = A[:, :ns, :]
                 dqg = dq if whole else dq[grp]
                 t = dqg - (dEg.rtimes(res.y) + dCg.rtimes(res.z))  # (g, nx, q)
-                Q1, _ = np.linalg.qr(np.transpose(AS, (0, 2, 1)))  # range of A_S^T
+                Q1 = Q if not wi.size else np.linalg.qr(np.transpose(AS, (0, 2, 1)))[0]
                 miss = np.max(np.abs(t - np.einsum("gir,grk->gik", Q1,
                                                    np.einsum("gir,gik->grk", Q1, t))), axis=1)
                 tscale = 1.0 + np.max(np.abs(dqg), axis=1) + np.max(np.abs(t), axis=1)
