@@ -222,13 +222,27 @@ class SparseDerivative:
         return out
 
 
-def _svd_rank_ok(s: np.ndarray, r: int) -> np.ndarray:
-    """(g,) bool: ``r`` singular values ``s`` ((g, k)), all of them clearly nonzero."""
-    if r == 0:
-        return np.ones(s.shape[0], bool)
-    if s.shape[1] < r:
-        return np.zeros(s.shape[0], bool)
-    return s[:, r - 1] > RANK_RTOL * np.maximum(s[:, 0], 1e-300)
+def _qr(Mt: np.ndarray):
+    """Complete QR of ``(g, nx, r)`` matrices ``Mt = [Q1 Q2] [R1; 0]``: ``Q1`` (g, nx, r) spans
+    the range of ``Mt``, ``Q2`` (g, nx, nx - r) its orthogonal complement (the null space of
+    ``Mt^T``), ``R1`` (g, r, r) upper triangular, and whether ``Mt`` has full column rank
+    (``|R1_ii|`` above ``RANK_RTOL`` of the largest)."""
+    r = Mt.shape[2]
+    Q, R = np.linalg.qr(Mt, mode="complete")
+    R1 = R[:, :r, :]
+    dg = np.abs(np.diagonal(R1, axis1=1, axis2=2))
+    full = (np.min(dg, axis=1, initial=np.inf) > RANK_RTOL * np.maximum(
+        np.max(dg, axis=1, initial=0.0), 1e-300)) if r else np.ones(Mt.shape[0], bool)
+    R1safe = np.where(full[:, None, None], R1, np.eye(r)[None])
+    return Q[:, :, :r], R1safe, Q[:, :, r:], full
+
+
+def _tri_solve(R1: np.ndarray, v: np.ndarray, transpose: bool = False) -> np.ndarray:
+    """``R1^{-1} v`` (``R1^{-T} v``) for stacks ``R1`` (g, r, r), ``v`` (g, r) or (g, r, k)."""
+    M = np.transpose(R1, (0, 2, 1)) if transpose else R1
+    if v.ndim == 2:
+        return np.linalg.solve(M, v[..., None])[..., 0]
+    return np.linalg.solve(M, v)
 
 
 class ActiveSetProblem:
@@ -379,10 +393,8 @@ class ActiveSetProblem:
                 return vertex
         # -- stage 1: the multipliers of [E; C_S] (stationarity q = A_S^T [y; z_S]) ----------
         AS = np.concatenate([d.E, d.C[:, si, :]], axis=1)  # (g, ns, nx)
-        U1, s1, V1 = np.linalg.svd(AS, full_matrices=True)
-        ok = _svd_rank_ok(s1, ns)
-        s1c = np.where(s1 > 0, s1, 1.0)
-        lam = np.einsum("gij,gj->gi", U1, np.einsum("gij,gj->gi", V1[:, :ns, :], d.q) / s1c)
+        Q1, R1, N1, ok = _qr(np.transpose(AS, (0, 2, 1)))
+        lam = _tri_solve(R1, np.einsum("gir,gi->gr", Q1, d.q))
         qscale = 1.0 + np.max(np.abs(d.q), axis=1)
         stat = np.max(np.abs(np.einsum("gji,gj->gi", AS, lam) - d.q), axis=1) / qscale
         ok &= stat <= tol.KKT_RTOL
@@ -393,18 +405,15 @@ class ActiveSetProblem:
                             np.max(np.abs(share), axis=1, initial=0.0))
         ok &= np.all(share > tol.DEGENERATE_RTOL * mscale[:, None], axis=1)
         # tied: the null space of [E; C_S] has a force part
-        N1 = V1[:, ns:, :]  # (g, nx - ns, nx) rows: null directions
-        tied = (np.max(np.abs(N1[:, :, fi]), axis=(1, 2), initial=0.0) > FORCE_PART
+        tied = (np.max(np.abs(N1[:, fi, :]), axis=(1, 2), initial=0.0) > FORCE_PART
                 if ns < nx else np.zeros(g, bool))
         # -- stage 2: minimum |F|^2 on E x + e = 0, C_S x + c_S = 0, C_W x + c_W = 0 ----------
         A = np.concatenate([AS, d.C[:, wi, :]], axis=1)  # (g, r, nx)
         b = -np.concatenate([d.e, d.c[:, si], d.c[:, wi]], axis=1)
-        U2, s2, V2 = (U1, s1, V1) if not wi.size else np.linalg.svd(A, full_matrices=True)
-        ok &= _svd_rank_ok(s2, r)
-        s2c = np.where(s2 > 0, s2, 1.0)
-        Vr = V2[:, :r, :]
-        xp = np.einsum("gki,gk->gi", Vr, np.einsum("gjk,gj->gk", U2, b) / s2c)
-        N = V2[:, r:, :].transpose(0, 2, 1)  # (g, nx, nn)
+        Q2, R2, N, full2 = (Q1, R1, N1, ok.copy()) if not wi.size else _qr(
+            np.transpose(A, (0, 2, 1)))
+        ok &= full2
+        xp = np.einsum("gir,gr->gi", Q2, _tri_solve(R2, b, transpose=True))
         nn = nx - r
         x = xp
         if nn:
@@ -418,7 +427,7 @@ class ActiveSetProblem:
         # second-stage multipliers: A^T mu2 = D x (D selects the forces)
         Dx = np.zeros_like(x)
         Dx[:, fi] = x[:, fi]
-        mu2 = np.einsum("gjk,gk->gj", U2, np.einsum("gki,gi->gk", Vr, Dx) / s2c)
+        mu2 = _tri_solve(R2, np.einsum("gir,gi->gr", Q2, Dx))
         fscale = np.maximum(np.max(np.abs(x[:, fi]), axis=1), 1.0)
         negative = np.full(g, -1)
         if wi.size:
@@ -448,8 +457,8 @@ class ActiveSetProblem:
                 # rays off each W row: A d = e_j (the W rows' positions)
                 E_w = np.zeros((r, wi.size))
                 E_w[ns + np.arange(wi.size), np.arange(wi.size)] = 1.0
-                R = np.einsum("gki,gkl->gil", Vr,
-                              np.einsum("gjk,jl->gkl", U2, E_w) / s2c[:, :, None])
+                R = np.einsum("gir,grl->gil", Q2,
+                              _tri_solve(R2, np.repeat(E_w[None], g, axis=0), transpose=True))
                 gens.append((R / np.maximum(np.linalg.norm(R, axis=1, keepdims=True), 1e-300),
                              False))
             width = np.zeros(g)
@@ -756,35 +765,36 @@ class ActiveSetProblem:
                 continue
             Dx = np.zeros_like(x)
             Dx[:, fi] = x[:, fi]
-            # nu: A^T nu = D x (least squares; exact where certified)
-            At = np.transpose(A, (0, 2, 1))
-            Q, R = np.linalg.qr(At)  # (g, nx, r), (g, r, r): A full row rank where certified
-            Rsafe = np.where(ok[:, None, None], R, np.eye(r)[None])
-            nu = np.linalg.solve(Rsafe, np.einsum("gir,gi->gr", Q, Dx)[..., None])[..., 0]
+            # A^T = [Q1 Q2] [R1; 0]; nu: A^T nu = D x; dx = pinv(A) rho + N eta with
+            # (N^T D N) eta = N^T (dA^T nu - D pinv(A) rho), rho = db - dA x (module docstring)
+            Qa, Ra, Na, full = _qr(np.transpose(A, (0, 2, 1)))
+            ok &= full
+            nu = _tri_solve(Ra, np.einsum("gir,gi->gr", Qa, Dx))
             if wi.size:  # second-stage multipliers of W clearly positive
                 fscale = np.maximum(np.max(np.abs(x[:, fi]), axis=1), 1.0)
                 ok &= np.all(nu[:, ns:] * norms[grp][:, wi]
                              > tol.DEGENERATE_RTOL * fscale[:, None], axis=1)
-            D = np.zeros((nx, nx))
-            D[fi, fi] = 1.0
-            K = np.zeros((grp.size, nx + r, nx + r))
-            K[:, :nx, :nx] = D
-            K[:, :nx, nx:] = -At
-            K[:, nx:, :nx] = A
             nu_m = np.zeros((grp.size, m))
             nu_m[:, si] = nu[:, ne:ns]
             nu_m[:, wi] = nu[:, ns:]
-            dAt_nu = dEg.rtimes(nu[:, :ne]) + dCg.rtimes(nu_m)
-            rhs = np.concatenate([dAt_nu, rhs2], axis=1)
-            Ksafe = np.where(ok[:, None, None], K, np.eye(nx + r)[None])
-            sol = np.linalg.solve(Ksafe, rhs)
-            dx = sol[:, :nx, :]
+            dAt_nu = dEg.rtimes(nu[:, :ne]) + dCg.rtimes(nu_m)  # (g, nx, q)
+            dxp = np.einsum("gir,grk->gik", Qa, _tri_solve(Ra, rhs2, transpose=True))
+            nn = nx - r
+            dx = dxp
+            if nn:
+                NF = Na[:, fi, :]
+                M = np.einsum("gik,gil->gkl", NF, NF)
+                Msafe = np.where(ok[:, None, None], M, np.eye(nn)[None])
+                Ddxp = np.zeros_like(dxp)
+                Ddxp[:, fi, :] = dxp[:, fi, :]
+                eta = np.linalg.solve(Msafe, np.einsum("gin,gik->gnk", Na, dAt_nu - Ddxp))
+                dx = dxp + np.einsum("gin,gnk->gik", Na, eta)
             # a tie kept: q + dq = (A_S + dA_S)^T (lam + dlam) solvable to first order
             if res.tied.any():
                 AS = A[:, :ns, :]
                 dqg = dq if whole else dq[grp]
                 t = dqg - (dEg.rtimes(res.y) + dCg.rtimes(res.z))  # (g, nx, q)
-                Q1 = Q if not wi.size else np.linalg.qr(np.transpose(AS, (0, 2, 1)))[0]
+                Q1 = Qa if not wi.size else _qr(np.transpose(AS, (0, 2, 1)))[0]
                 miss = np.max(np.abs(t - np.einsum("gir,grk->gik", Q1,
                                                    np.einsum("gir,gik->grk", Q1, t))), axis=1)
                 tscale = 1.0 + np.max(np.abs(dqg), axis=1) + np.max(np.abs(t), axis=1)
