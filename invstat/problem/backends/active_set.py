@@ -155,6 +155,8 @@ class FaceSolutions:
     negative: np.ndarray
     #: (c, nx, nx) inverse of ``[E; C_S]`` where the evaluation took the vertex path
     inverse: np.ndarray | None = None
+    #: ``(Q1, R1^{-1}, Q2)`` of ``[E; C_S; C_W]^T`` (:func:`_qr`) on the general path
+    factors: tuple | None = None
 
     @classmethod
     def empty(cls, c: int, nx: int, ne: int, m: int) -> FaceSolutions:
@@ -207,13 +209,13 @@ class SparseDerivative:
         """``(c, nr, q)``: ``dM x`` for ``x`` ((c, nc))."""
         R = np.zeros((self.shape[0], self.rows.size))
         R[self.rows, np.arange(self.rows.size)] = 1.0
-        return np.einsum("rl,glk->grk", R, self.values * x[:, self.cols, None])
+        return np.matmul(R, self.values * x[:, self.cols, None])
 
     def rtimes(self, v: np.ndarray) -> np.ndarray:
         """``(c, nc, q)``: ``dM^T v`` for ``v`` ((c, nr))."""
         R = np.zeros((self.shape[1], self.cols.size))
         R[self.cols, np.arange(self.cols.size)] = 1.0
-        return np.einsum("rl,glk->grk", R, self.values * v[:, self.rows, None])
+        return np.matmul(R, self.values * v[:, self.rows, None])
 
     def vector(self) -> np.ndarray:
         """``(c, nr, q)`` of a one-column matrix (dense)."""
@@ -225,24 +227,39 @@ class SparseDerivative:
 def _qr(Mt: np.ndarray):
     """Complete QR of ``(g, nx, r)`` matrices ``Mt = [Q1 Q2] [R1; 0]``: ``Q1`` (g, nx, r) spans
     the range of ``Mt``, ``Q2`` (g, nx, nx - r) its orthogonal complement (the null space of
-    ``Mt^T``), ``R1`` (g, r, r) upper triangular, and whether ``Mt`` has full column rank
-    (``|R1_ii|`` above ``RANK_RTOL`` of the largest)."""
+    ``Mt^T``), ``R1^{-1}`` (g, r, r, upper triangular) and whether ``Mt`` has full column
+    rank (``|R1_ii|`` above ``RANK_RTOL`` of the largest; the identity stands in for the
+    inverse where not)."""
     r = Mt.shape[2]
     Q, R = np.linalg.qr(Mt, mode="complete")
     R1 = R[:, :r, :]
     dg = np.abs(np.diagonal(R1, axis1=1, axis2=2))
     full = (np.min(dg, axis=1, initial=np.inf) > RANK_RTOL * np.maximum(
         np.max(dg, axis=1, initial=0.0), 1e-300)) if r else np.ones(Mt.shape[0], bool)
-    R1safe = np.where(full[:, None, None], R1, np.eye(r)[None])
-    return Q[:, :, :r], R1safe, Q[:, :, r:], full
+    R1inv = np.linalg.inv(np.where(full[:, None, None], R1, np.eye(r)[None]))
+    return Q[:, :, :r], R1inv, Q[:, :, r:], full
 
 
-def _tri_solve(R1: np.ndarray, v: np.ndarray, transpose: bool = False) -> np.ndarray:
-    """``R1^{-1} v`` (``R1^{-T} v``) for stacks ``R1`` (g, r, r), ``v`` (g, r) or (g, r, k)."""
-    M = np.transpose(R1, (0, 2, 1)) if transpose else R1
-    if v.ndim == 2:
-        return np.linalg.solve(M, v[..., None])[..., 0]
-    return np.linalg.solve(M, v)
+def _tri_solve(R1inv: np.ndarray, v: np.ndarray, transpose: bool = False) -> np.ndarray:
+    """``R1^{-1} v`` (``R1^{-T} v``) from the inverses ``R1inv`` (g, r, r), ``v`` (g, r) or
+    (g, r, k)."""
+    M = np.swapaxes(R1inv, 1, 2) if transpose else R1inv
+    return _mv(M, v) if v.ndim == 2 else np.matmul(M, v)
+
+
+def _mv(A: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``A v`` for stacks ``A`` (g, i, j), ``v`` (g, j)."""
+    return np.matmul(A, v[..., None])[..., 0]
+
+
+def _mtv(A: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """``A^T v`` for stacks ``A`` (g, i, j), ``v`` (g, i)."""
+    return np.matmul(np.swapaxes(A, -1, -2), v[..., None])[..., 0]
+
+
+def _mtm(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """``A^T B`` for stacks ``A`` (g, i, j), ``B`` (g, i, k)."""
+    return np.matmul(np.swapaxes(A, -1, -2), B)
 
 
 class ActiveSetProblem:
@@ -394,9 +411,9 @@ class ActiveSetProblem:
         # -- stage 1: the multipliers of [E; C_S] (stationarity q = A_S^T [y; z_S]) ----------
         AS = np.concatenate([d.E, d.C[:, si, :]], axis=1)  # (g, ns, nx)
         Q1, R1, N1, ok = _qr(np.transpose(AS, (0, 2, 1)))
-        lam = _tri_solve(R1, np.einsum("gir,gi->gr", Q1, d.q))
+        lam = _tri_solve(R1, _mtv(Q1, d.q))
         qscale = 1.0 + np.max(np.abs(d.q), axis=1)
-        stat = np.max(np.abs(np.einsum("gji,gj->gi", AS, lam) - d.q), axis=1) / qscale
+        stat = np.max(np.abs(_mtv(AS, lam) - d.q), axis=1) / qscale
         ok &= stat <= tol.KKT_RTOL
         zS = lam[:, ne:]
         norms = np.sum(np.abs(d.C), axis=2)  # (g, m)
@@ -413,21 +430,21 @@ class ActiveSetProblem:
         Q2, R2, N, full2 = (Q1, R1, N1, ok.copy()) if not wi.size else _qr(
             np.transpose(A, (0, 2, 1)))
         ok &= full2
-        xp = np.einsum("gir,gr->gi", Q2, _tri_solve(R2, b, transpose=True))
+        xp = _mv(Q2, _tri_solve(R2, b, transpose=True))
         nn = nx - r
         x = xp
         if nn:
             NF = N[:, fi, :]
-            M = np.einsum("gik,gil->gkl", NF, NF)
+            M = _mtm(NF, NF)
             wmin = np.linalg.eigvalsh(M)[:, 0]
             ok &= wmin > NULL_FORCE_RTOL
             Msafe = np.where(ok[:, None, None], M, np.eye(nn)[None])
-            w = np.linalg.solve(Msafe, -np.einsum("gik,gi->gk", NF, xp[:, fi])[..., None])[..., 0]
-            x = xp + np.einsum("gik,gk->gi", N, w)
+            w = np.linalg.solve(Msafe, -_mtv(NF, xp[:, fi])[..., None])[..., 0]
+            x = xp + _mv(N, w)
         # second-stage multipliers: A^T mu2 = D x (D selects the forces)
         Dx = np.zeros_like(x)
         Dx[:, fi] = x[:, fi]
-        mu2 = _tri_solve(R2, np.einsum("gir,gi->gr", Q2, Dx))
+        mu2 = _tri_solve(R2, _mtv(Q2, Dx))
         fscale = np.maximum(np.max(np.abs(x[:, fi]), axis=1), 1.0)
         negative = np.full(g, -1)
         if wi.size:
@@ -437,7 +454,7 @@ class ActiveSetProblem:
             negative[bad] = wi[low[bad]]
             ok &= ~bad
         # primal feasibility of the other rows
-        vals = np.einsum("gij,gj->gi", d.C, x) + d.c  # (g, m)
+        vals = _mv(d.C, x) + d.c  # (g, m)
         xscale = np.maximum(1.0, np.max(np.abs(x), axis=1))
         rscale = np.maximum(1.0, norms * xscale[:, None])
         free = ~(S | W)
@@ -457,13 +474,13 @@ class ActiveSetProblem:
                 # rays off each W row: A d = e_j (the W rows' positions)
                 E_w = np.zeros((r, wi.size))
                 E_w[ns + np.arange(wi.size), np.arange(wi.size)] = 1.0
-                R = np.einsum("gir,grl->gil", Q2,
+                R = np.matmul(Q2,
                               _tri_solve(R2, np.repeat(E_w[None], g, axis=0), transpose=True))
                 gens.append((R / np.maximum(np.linalg.norm(R, axis=1, keepdims=True), 1e-300),
                              False))
             width = np.zeros(g)
             for D_, both in gens:
-                Cd = np.einsum("gij,gjk->gik", d.C, D_)  # (g, m, k)
+                Cd = np.matmul(d.C, D_)  # (g, m, k)
                 dF = np.max(np.abs(D_[:, fi, :]), axis=1)  # (g, k)
                 for sign in ((1.0, -1.0) if both else (1.0,)):
                     step = np.where((sign * Cd < -1e-14 * rscale[:, :, None])
@@ -481,6 +498,7 @@ class ActiveSetProblem:
         out.y = lam[:, :ne]
         out.z = z
         out.certified = ok
+        out.factors = (Q2, R2, N)
         out.tied = tied & ok
         out.nonunique = nonunique & ok
         out.violated = violated
@@ -497,13 +515,13 @@ class ActiveSetProblem:
         except np.linalg.LinAlgError:
             return None
         b = -np.concatenate([d.e, d.c[:, si]], axis=1)
-        x = np.einsum("gij,gj->gi", Ainv, b)
-        lam = np.einsum("gji,gj->gi", Ainv, d.q)
+        x = _mv(Ainv, b)
+        lam = _mtv(Ainv, d.q)
         cond = (np.max(np.sum(np.abs(A), axis=1), axis=1)
                 * np.max(np.sum(np.abs(Ainv), axis=1), axis=1))
         ok = cond * RANK_RTOL < 1.0
         qscale = 1.0 + np.max(np.abs(d.q), axis=1)
-        ok &= (np.max(np.abs(np.einsum("gji,gj->gi", A, lam) - d.q), axis=1) / qscale
+        ok &= (np.max(np.abs(_mtv(A, lam) - d.q), axis=1) / qscale
                <= tol.KKT_RTOL)
         zS = lam[:, ne:]
         norms = np.sum(np.abs(d.C), axis=2)
@@ -511,7 +529,7 @@ class ActiveSetProblem:
         mscale = np.maximum(np.max(np.abs(d.q), axis=1),
                             np.max(np.abs(share), axis=1, initial=0.0))
         ok &= np.all(share > tol.DEGENERATE_RTOL * mscale[:, None], axis=1)
-        vals = np.einsum("gij,gj->gi", d.C, x) + d.c
+        vals = _mv(d.C, x) + d.c
         xscale = np.maximum(1.0, np.max(np.abs(x), axis=1))
         rscale = np.maximum(1.0, norms * xscale[:, None])
         free = np.ones(m, bool)
@@ -722,7 +740,7 @@ class ActiveSetProblem:
         share = Z * norms
         mscale = np.maximum(np.max(np.abs(d.q), axis=1), np.max(np.abs(share), axis=1))
         S = share > tol.DEGENERATE_RTOL * mscale[:, None]
-        vals = np.einsum("gij,gj->gi", d.C, Xs) + d.c
+        vals = _mv(d.C, Xs) + d.c
         xscale = np.maximum(1.0, np.max(np.abs(Xs), axis=1))
         rscale = np.maximum(1.0, norms * xscale[:, None])
         W = ~S & (vals <= tol.ACTIVE_RTOL * rscale)
@@ -756,7 +774,7 @@ class ActiveSetProblem:
             rhs2 = -np.concatenate([deg + dEx, (dcg + dCx)[:, si], (dcg + dCx)[:, wi]], axis=1)
             if r == nx and not res.tied.any():  # a vertex: A dx = db - dA x
                 if res.inverse is not None:
-                    dx = np.einsum("gij,gjk->gik", res.inverse, rhs2)
+                    dx = np.matmul(res.inverse, rhs2)
                 else:
                     Asafe = np.where(ok[:, None, None], A, np.eye(nx)[None])
                     dx = np.linalg.solve(Asafe, rhs2)
@@ -767,9 +785,12 @@ class ActiveSetProblem:
             Dx[:, fi] = x[:, fi]
             # A^T = [Q1 Q2] [R1; 0]; nu: A^T nu = D x; dx = pinv(A) rho + N eta with
             # (N^T D N) eta = N^T (dA^T nu - D pinv(A) rho), rho = db - dA x (module docstring)
-            Qa, Ra, Na, full = _qr(np.transpose(A, (0, 2, 1)))
-            ok &= full
-            nu = _tri_solve(Ra, np.einsum("gir,gi->gr", Qa, Dx))
+            if res.factors is not None:
+                Qa, Ra, Na = res.factors
+            else:
+                Qa, Ra, Na, full = _qr(np.transpose(A, (0, 2, 1)))
+                ok &= full
+            nu = _tri_solve(Ra, _mtv(Qa, Dx))
             if wi.size:  # second-stage multipliers of W clearly positive
                 fscale = np.maximum(np.max(np.abs(x[:, fi]), axis=1), 1.0)
                 ok &= np.all(nu[:, ns:] * norms[grp][:, wi]
@@ -778,25 +799,25 @@ class ActiveSetProblem:
             nu_m[:, si] = nu[:, ne:ns]
             nu_m[:, wi] = nu[:, ns:]
             dAt_nu = dEg.rtimes(nu[:, :ne]) + dCg.rtimes(nu_m)  # (g, nx, q)
-            dxp = np.einsum("gir,grk->gik", Qa, _tri_solve(Ra, rhs2, transpose=True))
+            dxp = np.matmul(Qa, _tri_solve(Ra, rhs2, transpose=True))
             nn = nx - r
             dx = dxp
             if nn:
                 NF = Na[:, fi, :]
-                M = np.einsum("gik,gil->gkl", NF, NF)
+                M = _mtm(NF, NF)
                 Msafe = np.where(ok[:, None, None], M, np.eye(nn)[None])
                 Ddxp = np.zeros_like(dxp)
                 Ddxp[:, fi, :] = dxp[:, fi, :]
-                eta = np.linalg.solve(Msafe, np.einsum("gin,gik->gnk", Na, dAt_nu - Ddxp))
-                dx = dxp + np.einsum("gin,gnk->gik", Na, eta)
+                eta = np.linalg.solve(Msafe, _mtm(Na, dAt_nu - Ddxp))
+                dx = dxp + np.matmul(Na, eta)
             # a tie kept: q + dq = (A_S + dA_S)^T (lam + dlam) solvable to first order
             if res.tied.any():
                 AS = A[:, :ns, :]
                 dqg = dq if whole else dq[grp]
                 t = dqg - (dEg.rtimes(res.y) + dCg.rtimes(res.z))  # (g, nx, q)
-                Q1 = Qa if not wi.size else _qr(np.transpose(AS, (0, 2, 1)))[0]
-                miss = np.max(np.abs(t - np.einsum("gir,grk->gik", Q1,
-                                                   np.einsum("gir,gik->grk", Q1, t))), axis=1)
+                Q1 = Qa if not wi.size else _qr(np.transpose(AS, (0, 2, 1)))[0][:, :, :ns]
+                miss = np.max(np.abs(t - np.matmul(Q1,
+                                                   _mtm(Q1, t))), axis=1)
                 tscale = 1.0 + np.max(np.abs(dqg), axis=1) + np.max(np.abs(t), axis=1)
                 broken = miss > 1e-9 * tscale  # (g, q)
                 dx = np.where(broken[:, None, :], np.nan, dx)
