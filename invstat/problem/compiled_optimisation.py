@@ -477,7 +477,7 @@ class CompiledOptimisation(CompiledProblem):
         fallback = ~ok | ~(residual <= tol.EQUILIBRIUM_RTOL)
         nit = np.where(ok, 1, 0).astype(np.int32)
         return self._finish_batch(P, F, X, Y, residual, nit, face.nonunique & ok,
-                                  face.tied & ok, fallback, self.compiled_lp.solver_name, refs)
+                                  face.tied & ok, fallback, lp.solver_name, refs)
 
     def _finish_batch(self, P, F, X, Y, residual, nit, nonunique, tie, fallback, solver,
                       refs: list) -> CaseResults:

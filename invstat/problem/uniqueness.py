@@ -39,7 +39,7 @@ import numpy as np
 
 from invstat import status as st
 from invstat import tolerances as tol
-from invstat.problem.backends import get_backend
+from invstat.problem.backends import ClarabelProblem, get_backend
 from invstat.problem.backends.active_set import ActiveSetProblem, FaceSolutions
 from invstat.problem.formulation import Block, Formulation
 from invstat.problem.kkt import KKTFunctions, multiplier_scale, row_scales
@@ -246,7 +246,7 @@ class ExactTieBreak:
     def __init__(self, form: Formulation, problem: ActiveSetProblem):
         self.form = form
         self.problem = problem
-        self._ranges = None
+        self._ranges: ClarabelProblem | None = None
 
     def from_point(self, p, x, multipliers) -> FaceSolutions:
         """The exact tie-break at ``p`` from a solver's optimum ``x`` ((nx,) float) and its

@@ -291,8 +291,7 @@ class ActiveSetProblem:
         # the same data as one vector of the structural nonzeros (fixed patterns): one mapped
         # call and one copy per chunk, scattered into dense arrays with numpy
         self._packed = ca.Function("lp_data_nz", [p], [ca.veccat(*[
-            ca.veccat(*v.nonzeros()) if v.nnz() else ca.SX(0, 1)  # type: ignore[call-overload]
-            for v in parts])])
+            ca.veccat(*v.nonzeros()) if v.nnz() else ca.SX(0, 1) for v in parts])])
         self._patterns = []
         for v in parts:
             sp = v.sparsity()
@@ -827,7 +826,9 @@ class ActiveSetProblem:
 
     def stack_many(self, y: np.ndarray, z: np.ndarray) -> np.ndarray:
         """(c, n_multipliers): :meth:`Formulation.multipliers_from_kinds` of many cases."""
-        eq_pos, in_pos, r0 = [], [], 0
+        eq_pos: list[int] = []
+        in_pos: list[int] = []
+        r0 = 0
         for b, dim in zip(self.form.blocks, self.form.block_sizes, strict=True):
             (eq_pos if b.kind == "zero" else in_pos).extend(range(r0, r0 + dim))
             r0 += dim
