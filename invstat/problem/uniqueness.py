@@ -44,7 +44,8 @@ from invstat.problem.backends.active_set import ActiveSetProblem, FaceSolutions
 from invstat.problem.formulation import Block, Formulation
 from invstat.problem.kkt import KKTFunctions, multiplier_scale, row_scales
 
-__all__ = ["ExactTieBreak", "TieBreakStage", "face_blocks", "face_parameters", "hessian_may_tie",
+__all__ = ["ExactTieBreak", "TieBreakStage", "face_blocks", "face_parameters", "force_ranges",
+           "hessian_may_tie",
            "may_be_nonunique", "uniqueness_pieces", "width_direction"]
 
 
@@ -137,6 +138,24 @@ def may_be_nonunique(form: Formulation, fns: KKTFunctions, p, xs, multipliers,
     return bool(np.max(np.abs(null[form.force_index, :]), initial=0.0) > 1e-6)
 
 
+def force_ranges(form: Formulation, ranges, q) -> tuple[np.ndarray, np.ndarray]:
+    """``(lo, hi)`` (n,) N: ``min`` and ``max`` of every force over an optimal set, from a
+    compiled range problem (objective ``c . F``, parameters ``q`` ending in ``c``): one
+    Clarabel solver for the ``2 n`` LPs, only ``q = +-e_i`` changes between them (NaN where
+    one fails)."""
+    n = len(form.force_index)
+    lo, hi = np.full(n, np.nan), np.full(n, np.nan)
+    solver, data = ranges.solver(q)
+    for i in range(n):
+        for sign, out in ((1.0, lo), (-1.0, hi)):
+            qv = np.zeros(form.nx)
+            qv[form.force_index[i]] = sign
+            r = ranges.resolve(solver, data, q=qv)
+            if st.has_solution(r.status):
+                out[i] = r.x[form.force_index[i]]
+    return lo, hi
+
+
 def width_direction(n: int) -> np.ndarray:
     """(n,) unit direction of the forces along which a batch measures the optimal set's width
     (fixed, generic: no muscle or symmetric pair is orthogonal to it by construction)."""
@@ -176,16 +195,7 @@ class TieBreakStage:
         q = face_parameters(self.fns.H(xs, p), p, xs, fun)
         s2 = self.stage2.solve(q)
         n = len(form.force_index)
-        lo, hi = np.full(n, np.nan), np.full(n, np.nan)
-        # one Clarabel solver for the 2n range LPs: only q = +-e_i changes between them
-        solver, data = self.ranges.solver(np.concatenate([q, np.zeros(n)]))
-        for i in range(n):
-            for sign, out in ((1.0, lo), (-1.0, hi)):
-                qv = np.zeros(form.nx)
-                qv[form.force_index[i]] = sign
-                r = self.ranges.resolve(solver, data, q=qv)
-                if st.has_solution(r.status):
-                    out[i] = r.x[form.force_index[i]]
+        lo, hi = force_ranges(form, self.ranges, np.concatenate([q, np.zeros(n)]))
         return s2, lo, hi
 
     def solve_many(self, P: np.ndarray, X: np.ndarray, fun: np.ndarray):
@@ -269,14 +279,5 @@ class ExactTieBreak:
             pinned = Block("zero", sigma * form.inequalities, "face")
             self._ranges = get_backend("clarabel").compile(form.with_blocks(
                 pinned, objective=ca.dot(cdir, F), p=ca.vertcat(form.p, sigma, cdir)))
-        q = np.concatenate([np.asarray(p, float), np.asarray(S, float), np.zeros(n)])
-        solver, data = self._ranges.solver(q)
-        lo, hi = np.full(n, np.nan), np.full(n, np.nan)
-        for i in range(n):
-            for sign, out in ((1.0, lo), (-1.0, hi)):
-                qv = np.zeros(form.nx)
-                qv[form.force_index[i]] = sign
-                r = self._ranges.resolve(solver, data, q=qv)
-                if st.has_solution(r.status):
-                    out[i] = r.x[form.force_index[i]]
-        return lo, hi
+        return force_ranges(form, self._ranges, np.concatenate(
+            [np.asarray(p, float), np.asarray(S, float), np.zeros(n)]))

@@ -416,10 +416,7 @@ class ActiveSetProblem:
         ok &= stat <= tol.KKT_RTOL
         zS = lam[:, ne:]
         norms = np.sum(np.abs(d.C), axis=2)  # (g, m)
-        share = zS * norms[:, si]
-        mscale = np.maximum(np.max(np.abs(d.q), axis=1),
-                            np.max(np.abs(share), axis=1, initial=0.0))
-        ok &= np.all(share > tol.DEGENERATE_RTOL * mscale[:, None], axis=1)
+        ok &= _strong(d, norms, si, zS)
         # tied: the null space of [E; C_S] has a force part
         tied = (np.max(np.abs(N1[:, fi, :]), axis=(1, 2), initial=0.0) > FORCE_PART
                 if ns < nx else np.zeros(g, bool))
@@ -453,16 +450,9 @@ class ActiveSetProblem:
             negative[bad] = wi[low[bad]]
             ok &= ~bad
         # primal feasibility of the other rows
-        vals = _mv(d.C, x) + d.c  # (g, m)
-        xscale = np.maximum(1.0, np.max(np.abs(x), axis=1))
-        rscale = np.maximum(1.0, norms * xscale[:, None])
         free = ~(S | W)
-        viol = np.where(free[None, :], -vals / rscale, -np.inf)
-        worst = np.argmax(viol, axis=1)
-        vbad = viol[np.arange(g), worst] > tol.KKT_RTOL
-        violated = np.where(vbad, worst, -1)
-        ok &= ~vbad
-        ok &= np.all(np.isfinite(x), axis=1)
+        vals, rscale, violated = _feasible(d, norms, x, free)
+        ok &= (violated < 0) & np.all(np.isfinite(x), axis=1)
         # non-unique: the generators of the tangent cone of O at x, followed until a row binds
         nonunique = np.zeros(g, bool)
         if tied.any():
@@ -491,12 +481,7 @@ class ActiveSetProblem:
                     width = np.maximum(width, np.max(np.where(dF > FORCE_PART, smax * dF, 0.0),
                                                      axis=1, initial=0.0))
             nonunique = tied & (width > tol.NONUNIQUE_RTOL * fscale)
-        z = np.zeros((g, m))
-        z[:, si] = zS
-        out.x = np.where(ok[:, None], x, np.nan)
-        out.y = lam[:, :ne]
-        out.z = z
-        out.certified = ok
+        _fill(out, ok, x, lam, si, ne, m)
         out.factors = (Q2, R2, N)
         out.tied = tied & ok
         out.nonunique = nonunique & ok
@@ -507,7 +492,7 @@ class ActiveSetProblem:
     def _vertex(self, d: LPData, si: np.ndarray, out: FaceSolutions) -> FaceSolutions | None:
         """:meth:`evaluate` where ``[E; C_S]`` is square (a vertex, no tie): one batched
         inverse (None if one of the matrices is exactly singular: the general path decides)."""
-        g, ne, m = d.n_cases, self.ne, self.m
+        ne, m = self.ne, self.m
         A = np.concatenate([d.E, d.C[:, si, :]], axis=1)
         try:
             Ainv = np.linalg.inv(A)
@@ -522,28 +507,14 @@ class ActiveSetProblem:
         qscale = 1.0 + np.max(np.abs(d.q), axis=1)
         ok &= (np.max(np.abs(_mtv(A, lam) - d.q), axis=1) / qscale
                <= tol.KKT_RTOL)
-        zS = lam[:, ne:]
         norms = np.sum(np.abs(d.C), axis=2)
-        share = zS * norms[:, si]
-        mscale = np.maximum(np.max(np.abs(d.q), axis=1),
-                            np.max(np.abs(share), axis=1, initial=0.0))
-        ok &= np.all(share > tol.DEGENERATE_RTOL * mscale[:, None], axis=1)
-        vals = _mv(d.C, x) + d.c
-        xscale = np.maximum(1.0, np.max(np.abs(x), axis=1))
-        rscale = np.maximum(1.0, norms * xscale[:, None])
+        ok &= _strong(d, norms, si, lam[:, ne:])
         free = np.ones(m, bool)
         free[si] = False
-        viol = np.where(free[None, :], -vals / rscale, -np.inf)
-        worst = np.argmax(viol, axis=1)
-        vbad = viol[np.arange(g), worst] > tol.KKT_RTOL
-        ok &= ~vbad & np.all(np.isfinite(x), axis=1)
-        z = np.zeros((g, m))
-        z[:, si] = zS
-        out.x = np.where(ok[:, None], x, np.nan)
-        out.y = lam[:, :ne]
-        out.z = z
-        out.certified = ok
-        out.violated = np.where(vbad, worst, -1)
+        _, _, violated = _feasible(d, norms, x, free)
+        ok &= (violated < 0) & np.all(np.isfinite(x), axis=1)
+        _fill(out, ok, x, lam, si, ne, m)
+        out.violated = violated
         out.inverse = Ainv
         return out
 
@@ -878,6 +849,38 @@ class ActiveSetProblem:
         rscale = np.maximum(1.0, norms * max(1.0, float(np.max(np.abs(x), initial=0.0))))
         comp = float(np.max(np.minimum(np.abs(vals) / rscale, share / mscale), initial=0.0))
         return max(prim, dual, comp, abs(float(z @ vals)) / (1.0 + abs(fun)))
+
+
+def _strong(d: LPData, norms: np.ndarray, si: np.ndarray, zS: np.ndarray) -> np.ndarray:
+    """(g,) bool: every multiplier of ``S`` positive beyond ``DEGENERATE_RTOL`` of the
+    multiplier scale (:func:`~invstat.problem.kkt.multiplier_scale`)."""
+    share = zS * norms[:, si]
+    mscale = np.maximum(np.max(np.abs(d.q), axis=1),
+                        np.max(np.abs(share), axis=1, initial=0.0))
+    return np.all(share > tol.DEGENERATE_RTOL * mscale[:, None], axis=1)
+
+
+def _feasible(d: LPData, norms: np.ndarray, x: np.ndarray, free: np.ndarray):
+    """Row values ``(g, m)``, row scales (:func:`~invstat.problem.kkt.row_scales`) and the most
+    violated ``free`` row beyond ``KKT_RTOL`` of its scale ((g,) int, -1 if none)."""
+    g = x.shape[0]
+    vals = _mv(d.C, x) + d.c
+    xscale = np.maximum(1.0, np.max(np.abs(x), axis=1))
+    rscale = np.maximum(1.0, norms * xscale[:, None])
+    viol = np.where(free[None, :], -vals / rscale, -np.inf)
+    worst = np.argmax(viol, axis=1)
+    bad = viol[np.arange(g), worst] > tol.KKT_RTOL
+    return vals, rscale, np.where(bad, worst, -1)
+
+
+def _fill(out: FaceSolutions, ok, x, lam, si, ne: int, m: int) -> None:
+    """The point and the multipliers of certified cases into ``out``."""
+    z = np.zeros((x.shape[0], m))
+    z[:, si] = lam[:, ne:]
+    out.x = np.where(ok[:, None], x, np.nan)
+    out.y = lam[:, :ne]
+    out.z = z
+    out.certified = ok
 
 
 def _rows(res: FaceSolutions, mask: np.ndarray) -> FaceSolutions:
