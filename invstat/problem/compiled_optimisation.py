@@ -217,7 +217,8 @@ class CompiledOptimisation(CompiledProblem):
             eq, p, F, status="optimal", message=message, reaction_scalars=r,
             reaction_split=split_of_solution(eq, form, x, p), fun=self.objective(x, p),
             nonunique=nonunique, info=info, criterion=self.name,
-            solver=self.compiled_lp.solver_name, nit=sol.nit, kkt_residual=0.0,
+            solver=self.compiled_lp.solver_name, nit=sol.nit,
+            kkt_residual=self.compiled_lp.kkt_residual(p, x, y),
             variables=dict(zip(form.variable_names, x.tolist(), strict=True)),
             multipliers=form.split_multipliers(y), tie_break=tie)
 

@@ -22,7 +22,10 @@ friction : float or {support: mu}, default {}
     support's segment): the fossa and eminence push the condyle down, so ``R_n = n . R >= 0``
     and ``R_t`` is the rest of ``R``. A number applies to every support.
 backend : "auto", "clarabel", "ipopt", default "auto"
-    "auto": Clarabel when the problem is conic (linear or quadratic objective), else Ipopt.
+    "auto": Clarabel when the problem is conic (linear or quadratic objective), else Ipopt;
+    a linear objective without cones (with ``tie_break="min_norm"``) is first solved by the
+    compiled LP solver (:mod:`invstat.problem.backends.active_set`), Clarabel answering the
+    cases it does not certify. "clarabel" forces the reference backend for every case.
 tie_break : "min_norm", "none", default "min_norm"
     Where the optimum is not unique in ``F``, return the minimum-norm ``F`` among the optimal
     ones (a second-stage solve) and flag the result ``nonunique``.
@@ -75,7 +78,8 @@ COMMON_OPTIONS: tuple[Option, ...] = (
                                  description="a number >= 0 or a table {support = mu >= 0}"),
            doc="friction cone |R_t| <= mu R_n at the supports (normal: the model's inferior)"),
     Option("backend", "auto", StrOptions("auto", "clarabel", "ipopt"),
-           doc="solver backend (auto: Clarabel if conic)"),
+           doc="solver backend (auto: the compiled LP solver for linear objectives, Clarabel "
+               "if conic, else Ipopt)"),
     Option("tie_break", "min_norm", StrOptions("min_norm", "none"),
            doc="choice among non-unique optima: minimum |F| (second stage)"),
 )
