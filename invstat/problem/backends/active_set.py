@@ -300,6 +300,7 @@ class ActiveSetProblem:
             self._patterns.append((sp.size1(), sp.size2(), rows, cols.astype(np.intp)))
         self._maps: dict[tuple[str, int], ca.Function] = {}
         self._kernels: dict[tuple, Kernel] = {}
+        self._last: tuple[np.ndarray, list[tuple]] | None = None
         self.nx, self.ne, self.m = form.nx, int(e.numel()), int(c.numel())
         self.force_index = np.asarray(form.force_index, np.intp)
         self.reference = reference if reference is not None else ClarabelProblem(form)
@@ -592,6 +593,7 @@ class ActiveSetProblem:
         d = self.data(P) if data is None else data
         out = FaceSolutions.empty(c, self.nx, self.ne, self.m)
         refs: list[Solution | None] = [None] * c
+        groups: list[tuple] = []  # (cases, S, W, their certified evaluation)
         open_ = np.arange(c)
         for S, W in self.guesses():
             if not open_.size:
@@ -599,7 +601,9 @@ class ActiveSetProblem:
             res = self.evaluate(d.take(open_), S, W)
             got = res.certified
             if got.any():
-                out.put(open_[got], _rows(res, got))
+                sub = _rows(res, got)
+                out.put(open_[got], sub)
+                groups.append((open_[got], S, W, sub))
                 self.remember(S, W)
                 open_ = open_[~got]
         misses = 0
@@ -612,14 +616,27 @@ class ActiveSetProblem:
             if not res.certified[0]:
                 continue
             S, W = res.S[0], res.W[0]
+            groups.append((np.array([i]), S, W, res))
             self.remember(S, W)
             if open_.size and misses < 4:
                 more = self.evaluate(d.take(open_), S, W)
                 got = more.certified
                 misses = 0 if got.any() else misses + 1
-                out.put(open_[got], _rows(more, got))
+                sub = _rows(more, got)
+                out.put(open_[got], sub)
+                groups.append((open_[got], S, W, sub))
                 open_ = open_[~got]
+        with self._lock:
+            self._last = (P.copy(), groups)
         return out, refs
+
+    def _cached_groups(self, P: np.ndarray) -> list[tuple]:
+        """The certified groups of the last :meth:`solve_faces`, if it solved exactly ``P``."""
+        with self._lock:
+            last = self._last
+        if last is None or last[0].shape != P.shape or not np.array_equal(last[0], P):
+            return []
+        return last[1]
 
     def solution(self, face: FaceSolutions, j: int, ref: Solution | None = None) -> Solution:
         """The :class:`Solution` of case ``j`` of ``face`` (status ``"optimal"`` only where
@@ -689,7 +706,7 @@ class ActiveSetProblem:
         regular : (c,) bool
         """
         P = np.asarray(P, float)
-        c, nx, ne, m = P.shape[1], self.nx, self.ne, self.m
+        c, nx = P.shape[1], self.nx
         q = len(idx)
         J = np.full((c, nx, q), np.nan)
         regular = np.zeros(c, bool)
@@ -702,8 +719,7 @@ class ActiveSetProblem:
         packed, dpacked = kernel.fn(np.ascontiguousarray(P[list(kernel.inputs)][:, rows].T),
                                     threads)
         d = self.unpack(packed)
-        dq_s, dE_s, de_s, dC_s, dc_s = self.unpack_derivatives(dpacked, q, kernel.drows)
-        dq, de, dc = (v.vector() for v in (dq_s, de_s, dc_s))
+        parts_all = self.unpack_derivatives(dpacked, q, kernel.drows)
         _, Z = self._kind_multipliers_many(Y[rows])
         Xs = X[rows]
         norms = np.sum(np.abs(d.C), axis=2)
@@ -715,85 +731,105 @@ class ActiveSetProblem:
         rscale = np.maximum(1.0, norms * xscale[:, None])
         W = ~S & (vals <= tol.ACTIVE_RTOL * rscale)
         near = ~S & ~W & (vals <= tol.NEAR_ACTIVE_RTOL * rscale)
+        # the row sets the last solve certified for these very cases: no second evaluation
+        covered = np.zeros(c, bool)
+        for case_rows, Sg, Wg, res in self._cached_groups(P):
+            same = solved[case_rows]
+            same[same] = np.all(X[case_rows[same]] == res.x[same], axis=1)
+            if not same.any():
+                continue
+            pos = np.searchsorted(rows, case_rows[same])
+            sub = _rows(res, same)
+            near_g = ((vals[pos] <= tol.NEAR_ACTIVE_RTOL * rscale[pos])
+                      & ~(Sg | Wg)[None, :])
+            ok = sub.certified & ~near_g.any(axis=1)
+            dx, ok = self._group_jacobian(d.take(pos), sub, Sg, Wg, ok, norms[pos],
+                                          [v.take(pos) for v in parts_all])
+            J[case_rows[same][ok]] = dx[ok]
+            regular[case_rows[same][ok]] = True
+            covered[case_rows[same]] = True
         keys = np.packbits(np.concatenate([S, W], axis=1), axis=1)
         _, first, inverse = np.unique(keys.view(np.dtype((np.void, keys.shape[1]))).ravel(),
                                       return_index=True, return_inverse=True)
-        fi = self.force_index
-        whole = first.size == 1
+        whole = first.size == 1 and not covered.any()
         for u, f in enumerate(first):
-            grp = np.arange(rows.size) if whole else np.flatnonzero(inverse.ravel() == u)
+            grp = (np.arange(rows.size) if whole
+                   else np.flatnonzero((inverse.ravel() == u) & ~covered[rows]))
+            if not grp.size:
+                continue
             Sg, Wg = S[f], W[f]
             dg = d if whole else d.take(grp)
-            dCg = dC_s if whole else dC_s.take(grp)
-            dEg = dE_s if whole else dE_s.take(grp)
             res = self.evaluate(dg, Sg, Wg)
-            si, wi = np.flatnonzero(Sg), np.flatnonzero(Wg)
-            ns, r = ne + si.size, ne + si.size + wi.size
             ok = res.certified & ~near[grp].any(axis=1)
             ok &= (np.max(np.abs(res.x - Xs[grp]), axis=1, initial=0.0)
                    <= 1e-9 * xscale[grp])
             if not ok.any():
                 continue
-            A = np.concatenate([dg.E, dg.C[:, si, :], dg.C[:, wi, :]], axis=1)  # (g, r, nx)
-            x = np.where(np.isfinite(res.x), res.x, 0.0)
-            # db - dA x, row by row of A (contractions of dE, dC: no copies of them)
-            dEx = dEg.times(x)
-            dCx = dCg.times(x)
-            dcg = dc if whole else dc[grp]
-            deg = de if whole else de[grp]
-            rhs2 = -np.concatenate([deg + dEx, (dcg + dCx)[:, si], (dcg + dCx)[:, wi]], axis=1)
-            if r == nx and not res.tied.any():  # a vertex: A dx = db - dA x
-                if res.inverse is not None:
-                    dx = np.matmul(res.inverse, rhs2)
-                else:
-                    Asafe = np.where(ok[:, None, None], A, np.eye(nx)[None])
-                    dx = np.linalg.solve(Asafe, rhs2)
-                J[rows[grp[ok]]] = dx[ok]
-                regular[rows[grp[ok]]] = True
-                continue
-            Dx = np.zeros_like(x)
-            Dx[:, fi] = x[:, fi]
-            # A^T = [Q1 Q2] [R1; 0]; nu: A^T nu = D x; dx = pinv(A) rho + N eta with
-            # (N^T D N) eta = N^T (dA^T nu - D pinv(A) rho), rho = db - dA x (module docstring)
-            if res.factors is not None:
-                Qa, Ra, Na = res.factors
-            else:
-                Qa, Ra, Na, full = _qr(np.transpose(A, (0, 2, 1)))
-                ok &= full
-            nu = _tri_solve(Ra, _mtv(Qa, Dx))
-            if wi.size:  # second-stage multipliers of W clearly positive
-                fscale = np.maximum(np.max(np.abs(x[:, fi]), axis=1), 1.0)
-                ok &= np.all(nu[:, ns:] * norms[grp][:, wi]
-                             > tol.DEGENERATE_RTOL * fscale[:, None], axis=1)
-            nu_m = np.zeros((grp.size, m))
-            nu_m[:, si] = nu[:, ne:ns]
-            nu_m[:, wi] = nu[:, ns:]
-            dAt_nu = dEg.rtimes(nu[:, :ne]) + dCg.rtimes(nu_m)  # (g, nx, q)
-            dxp = np.matmul(Qa, _tri_solve(Ra, rhs2, transpose=True))
-            nn = nx - r
-            dx = dxp
-            if nn:
-                NF = Na[:, fi, :]
-                M = _mtm(NF, NF)
-                Msafe = np.where(ok[:, None, None], M, np.eye(nn)[None])
-                Ddxp = np.zeros_like(dxp)
-                Ddxp[:, fi, :] = dxp[:, fi, :]
-                eta = np.linalg.solve(Msafe, _mtm(Na, dAt_nu - Ddxp))
-                dx = dxp + np.matmul(Na, eta)
-            # a tie kept: q + dq = (A_S + dA_S)^T (lam + dlam) solvable to first order
-            if res.tied.any():
-                AS = A[:, :ns, :]
-                dqg = dq if whole else dq[grp]
-                t = dqg - (dEg.rtimes(res.y) + dCg.rtimes(res.z))  # (g, nx, q)
-                Q1 = Qa if not wi.size else _qr(np.transpose(AS, (0, 2, 1)))[0][:, :, :ns]
-                miss = np.max(np.abs(t - np.matmul(Q1,
-                                                   _mtm(Q1, t))), axis=1)
-                tscale = 1.0 + np.max(np.abs(dqg), axis=1) + np.max(np.abs(t), axis=1)
-                broken = miss > 1e-9 * tscale  # (g, q)
-                dx = np.where(broken[:, None, :], np.nan, dx)
+            parts = parts_all if whole else [v.take(grp) for v in parts_all]
+            dx, ok = self._group_jacobian(dg, res, Sg, Wg, ok, norms[grp], parts)
             J[rows[grp[ok]]] = dx[ok]
             regular[rows[grp[ok]]] = True
         return J, regular
+
+    def _group_jacobian(self, dg: LPData, res: FaceSolutions, Sg, Wg, ok, norms, parts):
+        """``dx/dp`` ((g, nx, q)) of cases that share the row sets ``Sg``, ``Wg`` (their data
+        ``dg``, evaluation ``res``, derivatives ``parts``) and the updated regularity ``ok``."""
+        nx, ne, m = self.nx, self.ne, self.m
+        fi = self.force_index
+        dq_s, dE_s, de_s, dC_s, dc_s = parts
+        si, wi = np.flatnonzero(Sg), np.flatnonzero(Wg)
+        ns, r = ne + si.size, ne + si.size + wi.size
+        A = np.concatenate([dg.E, dg.C[:, si, :], dg.C[:, wi, :]], axis=1)  # (g, r, nx)
+        x = np.where(np.isfinite(res.x), res.x, 0.0)
+        # db - dA x, row by row of A (contractions of dE, dC: no copies of them)
+        dcx = dc_s.vector() + dC_s.times(x)
+        rhs2 = -np.concatenate([de_s.vector() + dE_s.times(x), dcx[:, si],
+                                dcx[:, wi]], axis=1)
+        if r == nx and not res.tied.any():  # a vertex: A dx = db - dA x
+            if res.inverse is not None:
+                return np.matmul(res.inverse, rhs2), ok
+            Asafe = np.where(ok[:, None, None], A, np.eye(nx)[None])
+            return np.linalg.solve(Asafe, rhs2), ok
+        Dx = np.zeros_like(x)
+        Dx[:, fi] = x[:, fi]
+        # A^T = [Q1 Q2] [R1; 0]; nu: A^T nu = D x; dx = pinv(A) rho + N eta with
+        # (N^T D N) eta = N^T (dA^T nu - D pinv(A) rho), rho = db - dA x (see jacobians)
+        if res.factors is not None:
+            Qa, Ra, Na = res.factors
+        else:
+            Qa, Ra, Na, full = _qr(np.transpose(A, (0, 2, 1)))
+            ok = ok & full
+        nu = _tri_solve(Ra, _mtv(Qa, Dx))
+        if wi.size:  # second-stage multipliers of W clearly positive
+            fscale = np.maximum(np.max(np.abs(x[:, fi]), axis=1), 1.0)
+            ok = ok & np.all(nu[:, ns:] * norms[:, wi] > tol.DEGENERATE_RTOL * fscale[:, None],
+                             axis=1)
+        nu_m = np.zeros((x.shape[0], m))
+        nu_m[:, si] = nu[:, ne:ns]
+        nu_m[:, wi] = nu[:, ns:]
+        dAt_nu = dE_s.rtimes(nu[:, :ne]) + dC_s.rtimes(nu_m)  # (g, nx, q)
+        dxp = np.matmul(Qa, _tri_solve(Ra, rhs2, transpose=True))
+        nn = nx - r
+        dx = dxp
+        if nn:
+            NF = Na[:, fi, :]
+            M = _mtm(NF, NF)
+            Msafe = np.where(ok[:, None, None], M, np.eye(nn)[None])
+            Ddxp = np.zeros_like(dxp)
+            Ddxp[:, fi, :] = dxp[:, fi, :]
+            eta = np.linalg.solve(Msafe, _mtm(Na, dAt_nu - Ddxp))
+            dx = dxp + np.matmul(Na, eta)
+        # a tie kept: q + dq = (A_S + dA_S)^T (lam + dlam) solvable to first order
+        if res.tied.any():
+            AS = A[:, :ns, :]
+            dqg = dq_s.vector()
+            t = dqg - (dE_s.rtimes(res.y) + dC_s.rtimes(res.z))  # (g, nx, q)
+            Q1 = Qa if not wi.size else _qr(np.transpose(AS, (0, 2, 1)))[0]
+            miss = np.max(np.abs(t - np.matmul(Q1, _mtm(Q1, t))), axis=1)
+            tscale = 1.0 + np.max(np.abs(dqg), axis=1) + np.max(np.abs(t), axis=1)
+            broken = miss > 1e-9 * tscale  # (g, q)
+            dx = np.where(broken[:, None, :], np.nan, dx)
+        return dx, ok
 
     def stack_many(self, y: np.ndarray, z: np.ndarray) -> np.ndarray:
         """(c, n_multipliers): :meth:`Formulation.multipliers_from_kinds` of many cases."""
@@ -884,5 +920,8 @@ def _fill(out: FaceSolutions, ok, x, lam, si, ne: int, m: int) -> None:
 
 
 def _rows(res: FaceSolutions, mask: np.ndarray) -> FaceSolutions:
-    return FaceSolutions(**{k: getattr(res, k)[mask] for k in (
+    out = FaceSolutions(**{k: getattr(res, k)[mask] for k in (
         "x", "y", "z", "certified", "tied", "nonunique", "S", "W", "violated", "negative")})
+    out.inverse = None if res.inverse is None else res.inverse[mask]
+    out.factors = None if res.factors is None else tuple(f[mask] for f in res.factors)
+    return out
