@@ -202,9 +202,11 @@ def solve_batch(model: str | Path | Model, criterion: str | Criterion = "spring"
     diagnostics : bool, default False
         Also return a :class:`BatchDiagnostics` (status, residual, iterations, message per case).
     chunk_size : int, optional
-        Cases per chunk (default 100,000 for closed forms, 200 case-by-case).
+        Cases per chunk (default 100,000 for closed forms, 4,096 for the compiled LP solver,
+        200 case-by-case).
     jit : bool, optional
-        JIT-compile closed forms with the C compiler. None (default): when a compiler is found
+        JIT-compile closed forms (and the compiled LP solver's data kernels) with the C compiler.
+        None (default): when a compiler is found
         and there are at least :data:`JIT_MIN_CASES` cases. Without a compiler the CasADi
         virtual machine is used (with a warning if ``jit=True`` was asked for).
     threads : int, optional

@@ -28,8 +28,9 @@ class BatchDiagnostics:
         forces and the minimum-norm forces are reported) and ``message``.
     method : str
         ``"jit"`` (compiled closed form), ``"casadi_vm"`` (closed form, CasADi virtual
-        machine), ``"batch_clarabel"``, ``"batch_ipopt"`` (compiled optimisation problem) or
-        ``"loop"`` (the criterion's own solve, case by case).
+        machine), ``"batch_clarabel"``, ``"batch_ipopt"`` (compiled optimisation problem),
+        ``"batch_active_set"`` (the compiled LP solver, Clarabel for the cases it does not
+        certify) or ``"loop"`` (the criterion's own solve, case by case).
     """
 
     table: Any

@@ -79,7 +79,8 @@ class CaseResults:
         Per case; None when every case is plainly optimal and no message was built.
     method : str
         ``"jit"``, ``"casadi_vm"`` (compiled closed form), ``"batch_clarabel"``,
-        ``"batch_ipopt"`` (optimisation) or ``"loop"`` (the criterion's own solve).
+        ``"batch_ipopt"`` (optimisation), ``"batch_active_set"`` (the compiled LP solver) or
+        ``"loop"`` (the criterion's own solve).
     rejected : dict of int to str
         Cases the geometry-and-mechanism check rejects: row -> message (status
         ``plan_error`` or ``mechanism``).
@@ -97,7 +98,7 @@ class CaseResults:
         (:attr:`invstat.Result.tie_break` is not None).
     fallback : int
         Cases re-solved one at a time (the reference path) because the fast path was not
-        plainly optimal.
+        plainly optimal (for the compiled LP solver: not certified).
     """
 
     forces: np.ndarray
