@@ -30,6 +30,15 @@ is not plainly ``optimal`` (infeasible, iteration limit, residual above toleranc
 tie-break stage) is re-solved with :meth:`solve`, so its status, message and forces are the
 one-at-a-time ones (the reference path; ``CaseResults.fallback`` counts them). A compiled,
 certified solver plugs in as another backend: its uncertified cases take the same fallback.
+
+The compiled LP solver (:mod:`invstat.problem.backends.active_set`) is that solver for linear
+objectives without cones: under ``backend="auto"`` (and ``tie_break="min_norm"``) both
+:meth:`CompiledOptimisation.solve` and :meth:`CompiledOptimisation.solve_many` run it first
+(its data kernel specialised to a chunk's varied entries in a batch); its certified cases are
+reported as they are (the exact minimum-norm tie-break and ``nonunique`` flag included; the
+force ranges in ``solve()`` only), the others by the reference backend as above. Whatever the
+route, the tie-break of a linear objective is the exact one
+(:class:`~invstat.problem.uniqueness.ExactTieBreak`).
 """
 
 from __future__ import annotations
@@ -452,7 +461,7 @@ class CompiledOptimisation(CompiledProblem):
             residual[cols] = self._residuals(P[:, cols], F[cols], X[cols])
         fallback = ~ok | ~(residual <= tol.EQUILIBRIUM_RTOL) | failed2
         return self._finish_batch(P, F, X, Y, residual, nit, nonunique, tie, fallback,
-                                  self.backend, [None] * c)
+                                  self.backend)
 
     def _solve_kept_compiled(self, chunk: CaseChunk, jit: bool = False,
                              threads: int = 1) -> CaseResults:
@@ -466,7 +475,7 @@ class CompiledOptimisation(CompiledProblem):
         form = self.form
         k = lp.kernel(chunk.index, chunk.base, (), jit)
         data = lp.unpack(k.fn(np.ascontiguousarray(P[list(k.inputs)].T), threads)[0])
-        face, refs = lp.solve_faces(P, data)
+        face, _ = lp.solve_faces(P, data)
         ok = face.certified.copy()
         X = face.x.copy()
         Y = np.where(ok[:, None], lp.stack_many(face.y, face.z), np.nan)
@@ -478,12 +487,13 @@ class CompiledOptimisation(CompiledProblem):
         fallback = ~ok | ~(residual <= tol.EQUILIBRIUM_RTOL)
         nit = np.where(ok, 1, 0).astype(np.int32)
         return self._finish_batch(P, F, X, Y, residual, nit, face.nonunique & ok,
-                                  face.tied & ok, fallback, lp.solver_name, refs)
+                                  face.tied & ok, fallback, lp.solver_name)
 
-    def _finish_batch(self, P, F, X, Y, residual, nit, nonunique, tie, fallback, solver,
-                      refs: list) -> CaseResults:
+    def _finish_batch(self, P, F, X, Y, residual, nit, nonunique, tie, fallback,
+                      solver: str) -> CaseResults:
         """Messages and statuses of a batch; the ``fallback`` cases re-solved one at a time by
-        the reference path (``refs``: a reference solution already made per case, or None)."""
+        :meth:`solve` (the whole one-case path, so that their answers are the one-at-a-time
+        ones whatever the batch tried before)."""
         c = P.shape[1]
         form = self.form
         message = [st.message("optimal", objective_class=form.objective_class,
@@ -495,7 +505,7 @@ class CompiledOptimisation(CompiledProblem):
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", InvstatWarning)
                 try:
-                    res = self._fallback_solve(P[:, i].copy(), refs[i])
+                    res = self.solve(P[:, i].copy())
                 except InvstatError as exc:
                     F[i] = np.nan
                     residual[i] = np.nan
@@ -519,12 +529,6 @@ class CompiledOptimisation(CompiledProblem):
                            nonunique=nonunique, message=message,
                            method=f"batch_{solver}", variables=X, multipliers=Y,
                            tie_break=tie, fallback=int(fallback.sum()))
-
-    def _fallback_solve(self, p: np.ndarray, ref: Solution | None) -> Result:
-        """One case the fast path did not settle, exactly as :meth:`solve` answers it (the
-        whole one-case path, so that the answer is the one-at-a-time one whatever the batch
-        tried before)."""
-        return self.solve(p)
 
     def _chunk_residuals(self, chunk: CaseChunk, cols, F, X, jit: bool,
                          threads: int) -> np.ndarray:
