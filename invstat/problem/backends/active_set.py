@@ -101,6 +101,8 @@ class LPData:
     e : (c, ne) float
     C : (c, m, nx) float
     c : (c, m) float
+    norms : (c, m) float
+        ``|C_i|_1`` of every row (computed from ``C`` when not given).
     """
 
     q: np.ndarray
@@ -108,13 +110,25 @@ class LPData:
     e: np.ndarray
     C: np.ndarray
     c: np.ndarray
+    norms: np.ndarray | None = None
+
+    def __post_init__(self):
+        if self.norms is None:
+            object.__setattr__(self, "norms", np.abs(self.C).sum(axis=2))
+
+    @property
+    def row_norms(self) -> np.ndarray:
+        """(c, m) float: ``|C_i|_1`` of every inequality row."""
+        assert self.norms is not None
+        return self.norms
 
     @property
     def n_cases(self) -> int:
         return int(self.q.shape[0])
 
     def take(self, rows) -> LPData:
-        return LPData(self.q[rows], self.E[rows], self.e[rows], self.C[rows], self.c[rows])
+        return LPData(self.q[rows], self.E[rows], self.e[rows], self.C[rows], self.c[rows],
+                      self.row_norms[rows])
 
 
 @dataclass
@@ -298,6 +312,12 @@ class ActiveSetProblem:
             rows = np.asarray(sp.row(), np.intp)
             cols = np.repeat(np.arange(sp.size2()), np.diff(np.asarray(sp.colind())))
             self._patterns.append((sp.size1(), sp.size2(), rows, cols.astype(np.intp)))
+        # |C_i|_1 from the packed nonzeros of C: a (nnz, m) 0/1 matrix
+        start = sum(r.size for _, _, r, _ in self._patterns[:3])
+        crow = self._patterns[3][2]
+        self._c_slice = slice(start, start + crow.size)
+        self._c_rows = np.zeros((crow.size, self._patterns[3][0]))
+        self._c_rows[np.arange(crow.size), crow] = 1.0
         self._maps: dict[tuple[str, int], ca.Function] = {}
         self._kernels: dict[tuple, Kernel] = {}
         self._last: tuple[np.ndarray, list[tuple]] | None = None
@@ -354,12 +374,13 @@ class ActiveSetProblem:
         c = packed.shape[0]
         arrays, r0 = [], 0
         for nr, nc, rows, cols in self._patterns:
-            a = np.zeros((c, nr, nc))
-            a[:, rows, cols] = packed[:, r0:r0 + rows.size]
+            a = np.zeros((c, nr * nc))
+            a[:, rows * nc + cols] = packed[:, r0:r0 + rows.size]
             r0 += rows.size
-            arrays.append(a)
+            arrays.append(a.reshape(c, nr, nc))
         q, E, e, C, c0 = arrays
-        return LPData(q=q[:, :, 0], E=E, e=e[:, :, 0], C=C, c=c0[:, :, 0])
+        return LPData(q=q[:, :, 0], E=E, e=e[:, :, 0], C=C, c=c0[:, :, 0],
+                      norms=np.abs(packed[:, self._c_slice]) @ self._c_rows)
 
     def unpack_derivatives(self, dpacked: np.ndarray, q: int, drows: np.ndarray,
                            ) -> list[SparseDerivative]:
@@ -416,7 +437,7 @@ class ActiveSetProblem:
         stat = np.max(np.abs(_mtv(AS, lam) - d.q), axis=1) / qscale
         ok &= stat <= tol.KKT_RTOL
         zS = lam[:, ne:]
-        norms = np.sum(np.abs(d.C), axis=2)  # (g, m)
+        norms = d.row_norms  # (g, m)
         ok &= _strong(d, norms, si, zS)
         # tied: the null space of [E; C_S] has a force part
         tied = (np.max(np.abs(N1[:, fi, :]), axis=(1, 2), initial=0.0) > FORCE_PART
@@ -508,7 +529,7 @@ class ActiveSetProblem:
         qscale = 1.0 + np.max(np.abs(d.q), axis=1)
         ok &= (np.max(np.abs(_mtv(A, lam) - d.q), axis=1) / qscale
                <= tol.KKT_RTOL)
-        norms = np.sum(np.abs(d.C), axis=2)
+        norms = d.row_norms
         ok &= _strong(d, norms, si, lam[:, ne:])
         free = np.ones(m, bool)
         free[si] = False
@@ -722,7 +743,7 @@ class ActiveSetProblem:
         parts_all = self.unpack_derivatives(dpacked, q, kernel.drows)
         _, Z = self._kind_multipliers_many(Y[rows])
         Xs = X[rows]
-        norms = np.sum(np.abs(d.C), axis=2)
+        norms = d.row_norms
         share = Z * norms
         mscale = np.maximum(np.max(np.abs(d.q), axis=1), np.max(np.abs(share), axis=1))
         S = share > tol.DEGENERATE_RTOL * mscale[:, None]
@@ -739,12 +760,14 @@ class ActiveSetProblem:
             if not same.any():
                 continue
             pos = np.searchsorted(rows, case_rows[same])
-            sub = _rows(res, same)
+            sub = res if same.all() else _rows(res, same)
+            everything = pos.size == rows.size  # (sorted, distinct): pos is 0..size-1
             near_g = ((vals[pos] <= tol.NEAR_ACTIVE_RTOL * rscale[pos])
                       & ~(Sg | Wg)[None, :])
             ok = sub.certified & ~near_g.any(axis=1)
-            dx, ok = self._group_jacobian(d.take(pos), sub, Sg, Wg, ok, norms[pos],
-                                          [v.take(pos) for v in parts_all])
+            dx, ok = self._group_jacobian(
+                d if everything else d.take(pos), sub, Sg, Wg, ok, norms[pos],
+                parts_all if everything else [v.take(pos) for v in parts_all])
             J[case_rows[same][ok]] = dx[ok]
             regular[case_rows[same][ok]] = True
             covered[case_rows[same]] = True
