@@ -5,9 +5,10 @@ For a linear objective with affine ``zero`` and ``nonneg`` rows (``min_force``,
 
     minimise q(p)^T x   subject to   E(p) x + e(p) = 0,   C(p) x + c(p) >= 0
 
-the data ``(q, E, e, C, c)`` of many parameter vectors come from one mapped CasADi call
-(:attr:`ActiveSetProblem.data_function`, dense, fixed shapes) and a case is solved *exactly* on
-a guessed pair of row sets:
+the data ``(q, E, e, C, c)`` of many parameter vectors come from one mapped CasADi call of
+their structural nonzeros (:meth:`ActiveSetProblem.data`, or a :meth:`ActiveSetProblem.kernel`
+specialised to a chunk's varied entries, JIT-compiled for large runs), scattered into dense
+arrays, and a case is solved *exactly* on a guessed pair of row sets:
 
 ``S`` (strongly active)
     inequality rows whose optimal multiplier is positive: the multipliers solve
@@ -19,7 +20,9 @@ The **optimal set** of the LP is exactly ``O = {x feasible : C_S x + c_S = 0}`` 
 multipliers of any optimal dual (complementary slackness), and the reported point is the
 **minimum-norm tie-break**: the unique minimiser of ``|F|^2`` over ``O``, the solution of
 ``minimise |F|^2  s.t.  E x + e = 0, C_S x + c_S = 0, C_W x + c_W = 0`` (a null-space solve).
-Where ``O`` is one point (the usual vertex) this *is* that vertex. No row is relaxed.
+Where ``O`` is one point (the usual vertex) this *is* that vertex. No row is relaxed. The cases
+that share a guess are solved together: one batched inverse of ``[E; C_S]`` for a vertex, else
+one complete QR of ``[E; C_S; C_W]^T`` (its range and null space) and a triangular inverse.
 
 Certificate (per case, :meth:`ActiveSetProblem.evaluate`): ``[E; C_S]`` and ``[E; C_S; C_W]``
 of full row rank; stationarity to ``tolerances.KKT_RTOL``; each multiplier of ``S`` positive
@@ -43,6 +46,13 @@ rule above) and ``W`` (near-active rows), refined by a primal active-set loop
 (:meth:`ActiveSetProblem.refine`). :meth:`ActiveSetProblem.solve` and
 :meth:`ActiveSetProblem.solve_many` run exactly these steps, so one case and a batch give the
 same answer (to rounding, ~1e-15 relative).
+
+**Derivatives** (:meth:`ActiveSetProblem.jacobians`): implicit differentiation of the
+minimum-norm solve on the certified row sets, batched per row-set group (the factorisations
+of the solve of the same chunk reused); a parameter that breaks a tie (the stationarity
+``q = [E; C_S]^T [y; z_S]`` cannot be kept to first order) gets NaN, and a case with a row near
+its bound outside ``S`` and ``W`` or a vanishing second-stage multiplier is left to the
+one-at-a-time analysis (:mod:`invstat.derivatives.optimisation`).
 """
 
 from __future__ import annotations
