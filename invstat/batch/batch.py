@@ -44,13 +44,15 @@ from invstat.problem.registry import criterion_with_options
 from invstat.statics.equilibrium import equilibrium
 from invstat.statics.plan import supported_plan_keys
 
-__all__ = ["COMPILED_CHUNK", "CONDYLAR_FIELDS", "JIT_MIN_CASES", "LOOP_CHUNK",
+__all__ = ["COMPILED_CHUNK", "CONDYLAR_FIELDS", "JIT_MIN_CASES", "LOOP_CHUNK", "LP_CHUNK",
            "BatchDiagnostics", "CaseSet", "iter_batches", "jacobian_batch", "solve_batch"]
 
 #: Cases per chunk for compiled (closed-form) criteria.
 COMPILED_CHUNK = 100_000
 #: Cases per chunk for criteria solved case by case.
 LOOP_CHUNK = 200
+#: Cases per chunk for criteria solved by the compiled LP solver (batched numpy).
+LP_CHUNK = 4096
 #: ``jit=None`` compiles only when a run has at least this many cases (compiling costs ~0.5 s).
 JIT_MIN_CASES = 20_000
 
@@ -118,7 +120,9 @@ def iter_batches(model: str | Path | Model, criterion: str | Criterion = "spring
     if wrt_t:
         check_differentiable(cp)
     closed = cp.kind == "closed_form"
-    size = positive_int(chunk_size, "chunk_size") or (COMPILED_CHUNK if closed else LOOP_CHUNK)
+    compiled_lp = getattr(cp, "compiled_lp", None) is not None
+    size = positive_int(chunk_size, "chunk_size") or (
+        COMPILED_CHUNK if closed else LP_CHUNK if compiled_lp else LOOP_CHUNK)
     threads = positive_int(threads, "threads")
     if chunks is None:
         if plans is None:
@@ -137,7 +141,7 @@ def iter_batches(model: str | Path | Model, criterion: str | Criterion = "spring
         chunk_iter = iter(chunks)
         offsets_index = None
     if jit is None:
-        jit = closed and jit_tools.find_compiler() is not None and (
+        jit = (closed or compiled_lp) and jit_tools.find_compiler() is not None and (
             total is None or total >= JIT_MIN_CASES)
     index_of = tuple(eq.index(nm) for nm in names)
     client, owned = client_for(scheduler)
@@ -203,9 +207,11 @@ def solve_batch(model: str | Path | Model, criterion: str | Criterion = "spring"
     diagnostics : bool, default False
         Also return a :class:`BatchDiagnostics` (status, residual, iterations, message per case).
     chunk_size : int, optional
-        Cases per chunk (default 100,000 for closed forms, 200 case-by-case).
+        Cases per chunk (default 100,000 for closed forms, 4,096 for the compiled LP solver,
+        200 case-by-case).
     jit : bool, optional
-        JIT-compile closed forms with the C compiler. None (default): when a compiler is found
+        JIT-compile closed forms (and the compiled LP solver's data kernels) with the C compiler.
+        None (default): when a compiler is found
         and there are at least :data:`JIT_MIN_CASES` cases. Without a compiler the CasADi
         virtual machine is used (with a warning if ``jit=True`` was asked for).
     threads : int, optional
