@@ -83,10 +83,6 @@ def assert_same(model, name, options, *, plan=None, params=None, label="") -> No
     if not auto.has_solution:
         return
     scale = max(float(np.max(np.abs(ref.x))), 1.0)
-    if lp_of(cp) is None:  # min_joint_reaction: the reference backend on both routes
-        assert auto.solver == ref.solver == "clarabel"
-        np.testing.assert_array_equal(auto.x, ref.x)
-        return
     if auto.solver == "clarabel":  # not certified: the reference's answer (the fallback)
         FALLBACKS.append(where)
         np.testing.assert_allclose(auto.x, ref.x, rtol=0, atol=1e-12 * scale)

@@ -208,7 +208,7 @@ class CompiledOptimisation(CompiledProblem):
             if ranges:
                 assert self.exact_tie_break is not None
                 with self._lock:
-                    lo, hi = self.exact_tie_break.ranges(p, face.S[j])
+                    lo, hi = self.exact_tie_break.ranges(p, face.S[j], x)
                 force_ranges = {m: (a, b) for m, a, b in zip(eq.model.muscles, lo, hi,
                                                              strict=True)}
                 if nonunique:
@@ -300,7 +300,8 @@ class CompiledOptimisation(CompiledProblem):
                 x = exact.x[0]
                 nonunique = bool(exact.nonunique[0])
                 with self._lock:
-                    lo, hi = self.exact_tie_break.ranges(p, exact.S[0])  # type: ignore[union-attr]
+                    lo, hi = self.exact_tie_break.ranges(  # type: ignore[union-attr]
+                        p, exact.S[0], x)
                 scale = max(float(np.max(np.abs(x[form.force_index]), initial=0.0)), 1.0)
                 tie = TieBreak(rule="min_norm", solver=ExactTieBreak.solver, applied=True,
                                force_ranges={m: (a, b) for m, a, b in

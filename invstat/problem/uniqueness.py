@@ -11,10 +11,16 @@ Uniqueness test
     reaction``'s objective has no force term, yet the equilibrium can pin ``F``; the strongly
     active rows pin the forces of an LP vertex whose multipliers are positive, e.g. a muscle
     of small moment arm at the common activation of ``min_max_activation``.)
-Exact tie-break (linear objectives, no cones: :class:`ExactTieBreak`)
+Exact tie-break (linear objectives, and quadratic ones with no force term in the Hessian;
+no cones: :class:`ExactTieBreak`)
     The optimal set of an LP is exactly ``O = {feasible x : the rows with a positive optimal
     multiplier are at zero}`` (complementary slackness, for the multipliers of any optimal
     dual); the reported point is the unique minimiser of ``|F|^2`` over ``O``, nothing relaxed.
+    For a convex QP ``1/2 x^T H x + q^T x`` every optimum has the same ``H x`` (``d^T H d =
+    0`` along the segment between two optima) and the same gradient ``g = H x* + q``; for a
+    feasible ``x`` with ``H x = H x*``, ``f(x) - f(x*) = g^T (x - x*) = sum_i z_i (C_i x +
+    c_i)`` (stationarity, complementarity at ``x*``), so ``O = {feasible x : H x = H x*, the
+    rows with a positive multiplier at zero}`` (equivalently ``q^T x = q^T x*``), exactly.
     It is computed by :class:`~invstat.problem.backends.active_set.ActiveSetProblem` on the
     row sets of a solver's point (:meth:`ExactTieBreak.from_point`), or on row sets certified
     for a neighbouring case (the compiled solver): one definition, one computation, every
@@ -266,18 +272,23 @@ class ExactTieBreak:
         S, W = self.problem.sets_from(d, np.asarray(x, float), multipliers)
         return self.problem.refine(d, S, W)
 
-    def ranges(self, p, S: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def ranges(self, p, S: np.ndarray, x) -> tuple[np.ndarray, np.ndarray]:
         """``(lo, hi)`` (n,) N: the range of every force over the exact optimal set (the rows
-        ``S`` ((m,) bool) pinned at zero), ``2 n`` Clarabel LPs (NaN where one fails)."""
+        ``S`` ((m,) bool) pinned at zero and, for a quadratic objective, ``H x = H x*`` at
+        the optimum ``x`` ((nx,) float)), ``2 n`` Clarabel LPs (NaN where one fails)."""
         form = self.form
         n = len(form.force_index)
         if self._ranges is None:
             m = int(form.inequalities.numel())
             sigma = ca.SX.sym("pinned", m)
+            xs = ca.SX.sym("x_star", form.nx)
             cdir = ca.SX.sym("c", n)
             F = form.x[form.force_index]
-            pinned = Block("zero", sigma * form.inequalities, "face")
+            blocks = [Block("zero", sigma * form.inequalities, "face")]
+            if form.objective_class == "quadratic":
+                H = ca.hessian(form.objective, form.x)[0]
+                blocks.append(Block("zero", H @ (form.x - xs), "face"))
             self._ranges = get_backend("clarabel").compile(form.with_blocks(
-                pinned, objective=ca.dot(cdir, F), p=ca.vertcat(form.p, sigma, cdir)))
+                *blocks, objective=ca.dot(cdir, F), p=ca.vertcat(form.p, sigma, xs, cdir)))
         return force_ranges(form, self._ranges, np.concatenate(
-            [np.asarray(p, float), np.asarray(S, float), np.zeros(n)]))
+            [np.asarray(p, float), np.asarray(S, float), np.asarray(x, float), np.zeros(n)]))

@@ -67,6 +67,7 @@ import numpy as np
 
 from invstat import status as st
 from invstat import tolerances as tol
+from invstat.errors import OptionError
 from invstat.problem.backends.base import Backend, Solution
 from invstat.problem.backends.clarabel import ClarabelProblem
 from invstat.problem.jit import MappedFunction
@@ -80,23 +81,40 @@ GUESSES = 8
 RANK_RTOL = 1e-11
 #: Smallest eigenvalue of ``N_F^T N_F`` (orthonormal ``N``) for a unique minimum-norm point.
 NULL_FORCE_RTOL = 1e-10
+#: Eigenvalue of the reduced Hessian, relative to the largest entry of the Hessian, below
+#: which its direction is free on the face (a QP's optimal set extends along it).
+HESS_RTOL = 1e-10
 #: Force part of a unit direction below which it does not move the forces (as
 #: :func:`invstat.problem.uniqueness.may_be_nonunique`).
 FORCE_PART = 1e-6
 
 
 def eligible(form) -> bool:
-    """Whether the compiled LP solver takes ``form``: a linear objective, ``zero`` and
-    ``nonneg`` rows only."""
-    return form.objective_class == "linear" and form.cone_kinds <= {"zero", "nonneg"}
+    """Whether the compiled solver takes ``form``: ``zero`` and ``nonneg`` rows only, and a
+    linear objective, or a convex quadratic one whose Hessian is structurally zero in the
+    muscle forces (the LP family: ``min_joint_reaction``, whose optimum is usually tied in
+    ``F``; a criterion strictly convex in ``F`` is the smooth solvers' business)."""
+    if not form.cone_kinds <= {"zero", "nonneg"}:
+        return False
+    if form.objective_class == "linear":
+        return True
+    if form.objective_class != "quadratic":
+        return False
+    sp = ca.hessian(form.objective, form.x)[0].sparsity()
+    forces = set(np.asarray(form.force_index, int).tolist())
+    return not forces & set(sp.row())
 
 
 class ActiveSetBackend(Backend):
     name = "active_set"
-    capabilities = frozenset({"linear", "zero", "nonneg"})
+    capabilities = frozenset({"linear", "quadratic", "zero", "nonneg"})
 
     def compile(self, form, **options) -> ActiveSetProblem:
         self.check(form)
+        if not eligible(form):
+            raise OptionError(f"criterion {form.criterion!r}: the active_set backend takes "
+                              "linear objectives, or quadratic ones without a force term in "
+                              "their Hessian; use backend=\"auto\"")
         return ActiveSetProblem(form)
 
 
@@ -113,6 +131,9 @@ class LPData:
     c : (c, m) float
     norms : (c, m) float
         ``|C_i|_1`` of every row (computed from ``C`` when not given).
+    H : (c, nx, nx) float or None
+        The objective's Hessian of a quadratic objective ``1/2 x^T H x + q^T x`` (None: a
+        linear objective).
     """
 
     q: np.ndarray
@@ -121,6 +142,7 @@ class LPData:
     C: np.ndarray
     c: np.ndarray
     norms: np.ndarray | None = None
+    H: np.ndarray | None = None
 
     def __post_init__(self):
         if self.norms is None:
@@ -138,7 +160,11 @@ class LPData:
 
     def take(self, rows) -> LPData:
         return LPData(self.q[rows], self.E[rows], self.e[rows], self.C[rows], self.c[rows],
-                      self.row_norms[rows])
+                      self.row_norms[rows], None if self.H is None else self.H[rows])
+
+    def gradient(self, x: np.ndarray) -> np.ndarray:
+        """(c, nx) float: the objective's gradient ``q + H x`` at ``x`` ((c, nx))."""
+        return self.q if self.H is None else self.q + _mv(self.H, x)
 
 
 @dataclass
@@ -303,14 +329,19 @@ class ActiveSetProblem:
     def __init__(self, form, reference: ClarabelProblem | None = None):
         if not eligible(form):
             raise ValueError(f"criterion {form.criterion!r}: the active-set solver takes linear "
-                             "objectives with zero and nonneg rows only")
+                             "objectives, or quadratic ones without a force term in their "
+                             "Hessian, with zero and nonneg rows only")
         self.form = form
         x, p = form.x, form.p
         zero = ca.SX.zeros(form.nx)
         e, c = form.equalities, form.inequalities
+        hess = ca.hessian(form.objective, x)[0]
         parts = [ca.substitute(ca.gradient(form.objective, x), x, zero), ca.jacobian(e, x),
-                 ca.substitute(e, x, zero), ca.jacobian(c, x), ca.substitute(c, x, zero)]
-        #: ``p -> (q, E, e, C, c)`` (dense)
+                 ca.substitute(e, x, zero), ca.jacobian(c, x), ca.substitute(c, x, zero),
+                 hess]
+        #: a quadratic objective (the Hessian has structural nonzeros)
+        self.quadratic = bool(hess.nnz())
+        #: ``p -> (q, E, e, C, c, H)`` (dense)
         self.data_function = ca.Function("lp_data", [p], [ca.densify(v) for v in parts])
         # the same data as one vector of the structural nonzeros (fixed patterns): one mapped
         # call and one copy per chunk, scattered into dense arrays with numpy
@@ -383,18 +414,19 @@ class ActiveSetProblem:
         """:class:`LPData` from ``(c, L)`` packed nonzeros (the kernel's first output)."""
         c = packed.shape[0]
         arrays, r0 = [], 0
-        for nr, nc, rows, cols in self._patterns:
+        for nr, nc, rows, cols in self._patterns[:6 if self.quadratic else 5]:
             a = np.zeros((c, nr * nc))
             a[:, rows * nc + cols] = packed[:, r0:r0 + rows.size]
             r0 += rows.size
             arrays.append(a.reshape(c, nr, nc))
-        q, E, e, C, c0 = arrays
+        q, E, e, C, c0 = arrays[:5]
         return LPData(q=q[:, :, 0], E=E, e=e[:, :, 0], C=C, c=c0[:, :, 0],
-                      norms=np.abs(packed[:, self._c_slice]) @ self._c_rows)
+                      norms=np.abs(packed[:, self._c_slice]) @ self._c_rows,
+                      H=arrays[5] if self.quadratic else None)
 
     def unpack_derivatives(self, dpacked: np.ndarray, q: int, drows: np.ndarray,
                            ) -> list[SparseDerivative]:
-        """``[dq, dE, de, dC, dc]`` as :class:`SparseDerivative` from ``(c, k * q)`` packed
+        """``[dq, dE, de, dC, dc, dH]`` as :class:`SparseDerivative` from ``(c, k * q)`` packed
         derivatives of the packed rows ``drows`` (column-major per case)."""
         c = dpacked.shape[0]
         D = dpacked.reshape(c, q, -1).transpose(0, 2, 1)  # (c, k, q)
@@ -435,29 +467,108 @@ class ActiveSetProblem:
         ns, r = ne + si.size, ne + si.size + wi.size
         if r > nx or g == 0:
             return out
-        if ns == nx and not wi.size:
+        if ns == nx and not wi.size and d.H is None:
             vertex = self._vertex(d, si, out)
             if vertex is not None:
                 return vertex
         # -- stage 1: the multipliers of [E; C_S] (stationarity q = A_S^T [y; z_S]) ----------
         AS = np.concatenate([d.E, d.C[:, si, :]], axis=1)  # (g, ns, nx)
+        bS = -np.concatenate([d.e, d.c[:, si]], axis=1)
         Q1, R1, N1, ok = _qr(np.transpose(AS, (0, 2, 1)))
+        if d.H is not None:
+            return self._evaluate_qp(d, si, wi, AS, bS, (Q1, R1, N1), ok, out)
         lam = _tri_solve(R1, _mtv(Q1, d.q))
         qscale = 1.0 + np.max(np.abs(d.q), axis=1)
         stat = np.max(np.abs(_mtv(AS, lam) - d.q), axis=1) / qscale
         ok &= stat <= tol.KKT_RTOL
         zS = lam[:, ne:]
         norms = d.row_norms  # (g, m)
-        ok &= _strong(d, norms, si, zS)
+        ok &= _strong(d.q, norms, si, zS)
         # tied: the null space of [E; C_S] has a force part
         tied = (np.max(np.abs(N1[:, fi, :]), axis=(1, 2), initial=0.0) > FORCE_PART
                 if ns < nx else np.zeros(g, bool))
+        return self._stage2(d, si, wi, AS, bS, (Q1, R1, N1), ok, lam, tied, out)
+
+    def _evaluate_qp(self, d: LPData, si, wi, AS, bS, factors, ok, out) -> FaceSolutions:
+        """:meth:`evaluate` of a quadratic objective ``1/2 x^T H x + q^T x`` (convex).
+
+        On the face ``A_S x = b_S`` (``A_S = [E; C_S]``, ``x = x_p + N_1 u``) the objective is
+        ``1/2 u^T H_r u + g_r^T u`` with ``H_r = N_1^T H N_1`` (PSD): a stationary point
+        ``x_0`` from the pseudo-inverse on the positive eigenspace ``V_+`` of ``H_r``, the
+        multipliers from ``A_S^T [y; z_S] = H x_0 + q`` (certified as the LP's, with the
+        gradient for ``q``). The optimal set is ``{feasible x : A_S x = b_S, H x = H x_0}``,
+        i.e. the face with the extra rows ``P = (N_1 V_+)^T`` held at ``P x_0`` (orthonormal,
+        orthogonal to ``A_S``'s rows); the minimum-norm stage runs on ``[A_S; P]`` exactly as
+        for an LP, and the optimum is tied where ``N_1 V_0`` has a force part. The cases of one
+        rank of ``H_r`` are solved together."""
+        g, nx, ne, m = d.n_cases, self.nx, self.ne, self.m
+        fi = self.force_index
+        Q1, R1, N1 = factors
+        assert d.H is not None
+        H = d.H
+        nn1 = nx - AS.shape[1]
+        xp = _mv(Q1, _tri_solve(R1, bS, transpose=True))
+        hscale = np.maximum(np.max(np.abs(H), axis=(1, 2)), 1e-300)
+        if nn1:
+            Hr = _mtm(N1, np.matmul(H, N1))
+            w, V = np.linalg.eigh(0.5 * (Hr + np.swapaxes(Hr, 1, 2)))
+            pos = w > HESS_RTOL * hscale[:, None]
+            gr = _mtv(N1, _mv(H, xp) + d.q)
+            winv = np.where(pos, 1.0 / np.where(pos, w, 1.0), 0.0)
+            x0 = xp - _mv(N1, _mv(V, winv * _mtv(V, gr)))
+            kplus = pos.sum(axis=1)
+        else:
+            V = np.zeros((g, 0, 0))
+            x0 = xp
+            kplus = np.zeros(g, np.intp)
+        grad = d.gradient(x0)
+        lam = _tri_solve(R1, _mtv(Q1, grad))
+        gscale = 1.0 + np.max(np.abs(grad), axis=1)
+        ok &= np.max(np.abs(_mtv(AS, lam) - grad), axis=1) / gscale <= tol.KKT_RTOL
+        ok &= _strong(grad, d.row_norms, si, lam[:, ne:])
+        for k in np.unique(kplus):
+            rows = np.flatnonzero(kplus == k)
+            # eigh sorts ascending: the positive eigenvalues are the last k
+            Np = np.matmul(N1[rows], V[rows][:, :, nn1 - k:])  # (gk, nx, k)
+            N0 = np.matmul(N1[rows], V[rows][:, :, :nn1 - k])
+            AF = np.concatenate([AS[rows], np.swapaxes(Np, 1, 2)], axis=1)
+            bF = np.concatenate([bS[rows], _mtv(Np, x0[rows])], axis=1)
+            nsF = AF.shape[1]
+            RF = np.zeros((rows.size, nsF, nsF))
+            RF[:, :nsF - k, :nsF - k] = R1[rows]
+            RF[:, nsF - k:, nsF - k:] = np.eye(k)
+            tied = np.max(np.abs(N0[:, fi, :]), axis=(1, 2), initial=0.0) > FORCE_PART
+            sub = FaceSolutions.empty(rows.size, nx, ne, m)
+            sub.S[:], sub.W[:] = out.S[0], out.W[0]
+            if nsF + wi.size > nx:  # more rows than variables: drop a W row (refine)
+                sub.negative[:] = wi[-1]
+            else:
+                sub = self._stage2(d.take(rows), si, wi, AF, bF,
+                                   (np.concatenate([Q1[rows], Np], axis=2), RF, N0),
+                                   ok[rows], lam[rows], tied, sub)
+            out.put(rows, sub)
+        out.factors = None
+        return out
+
+    def _stage2(self, d: LPData, si, wi, AF, bF, factors, ok, lam, tied,
+                out: FaceSolutions) -> FaceSolutions:
+        """The minimum-norm stage of :meth:`evaluate` on the face rows ``AF x = bF`` (``[E;
+        C_S]``, and for a QP the Hessian rows) and the ``W`` rows, its certificate and the
+        non-uniqueness test; ``factors``: :func:`_qr` of ``AF^T``, ``lam``: the first stage's
+        multipliers of ``[E; C_S]``, ``tied`` (g,) bool."""
+        g, nx, ne, m = d.n_cases, self.nx, self.ne, self.m
+        fi = self.force_index
+        S, W = out.S[0], out.W[0]
+        Q1, R1, N1 = factors
+        ns = AF.shape[1]
+        r = ns + wi.size
+        norms = d.row_norms
         # -- stage 2: minimum |F|^2 on E x + e = 0, C_S x + c_S = 0, C_W x + c_W = 0 ----------
-        A = np.concatenate([AS, d.C[:, wi, :]], axis=1)  # (g, r, nx)
-        b = -np.concatenate([d.e, d.c[:, si], d.c[:, wi]], axis=1)
+        A = np.concatenate([AF, d.C[:, wi, :]], axis=1)  # (g, r, nx)
+        b = np.concatenate([bF, -d.c[:, wi]], axis=1)
         Q2, R2, N, full2 = (Q1, R1, N1, ok.copy()) if not wi.size else _qr(
             np.transpose(A, (0, 2, 1)))
-        ok &= full2
+        ok = ok & full2
         xp = _mv(Q2, _tri_solve(R2, b, transpose=True))
         nn = nx - r
         x = xp
@@ -540,7 +651,7 @@ class ActiveSetProblem:
         ok &= (np.max(np.abs(_mtv(A, lam) - d.q), axis=1) / qscale
                <= tol.KKT_RTOL)
         norms = d.row_norms
-        ok &= _strong(d, norms, si, lam[:, ne:])
+        ok &= _strong(d.q, norms, si, lam[:, ne:])
         free = np.ones(m, bool)
         free[si] = False
         _, _, violated = _feasible(d, norms, x, free)
@@ -578,7 +689,8 @@ class ActiveSetProblem:
         share exceeds ``tolerances.DEGENERATE_RTOL`` of the multiplier scale, ``W`` the other
         rows within ``tolerances.NEAR_ACTIVE_RTOL`` of their scale)."""
         _, z = self.form.kind_multipliers(multipliers)
-        C, c0, q = d.C[0], d.c[0], d.q[0]
+        C, c0 = d.C[0], d.c[0]
+        q = d.gradient(np.asarray(x, float)[None])[0]
         norms = np.sum(np.abs(C), axis=1)
         share = z * norms
         scale = max(float(np.max(np.abs(q), initial=0.0)),
@@ -755,7 +867,8 @@ class ActiveSetProblem:
         Xs = X[rows]
         norms = d.row_norms
         share = Z * norms
-        mscale = np.maximum(np.max(np.abs(d.q), axis=1), np.max(np.abs(share), axis=1))
+        mscale = np.maximum(np.max(np.abs(d.gradient(Xs)), axis=1),
+                            np.max(np.abs(share), axis=1))
         S = share > tol.DEGENERATE_RTOL * mscale[:, None]
         vals = _mv(d.C, Xs) + d.c
         xscale = np.maximum(1.0, np.max(np.abs(Xs), axis=1))
@@ -807,9 +920,11 @@ class ActiveSetProblem:
     def _group_jacobian(self, dg: LPData, res: FaceSolutions, Sg, Wg, ok, norms, parts):
         """``dx/dp`` ((g, nx, q)) of cases that share the row sets ``Sg``, ``Wg`` (their data
         ``dg``, evaluation ``res``, derivatives ``parts``) and the updated regularity ``ok``."""
+        if dg.H is not None:
+            return self._group_jacobian_qp(dg, res, Sg, Wg, ok, norms, parts)
         nx, ne, m = self.nx, self.ne, self.m
         fi = self.force_index
-        dq_s, dE_s, de_s, dC_s, dc_s = parts
+        dq_s, dE_s, de_s, dC_s, dc_s = parts[:5]
         si, wi = np.flatnonzero(Sg), np.flatnonzero(Wg)
         ns, r = ne + si.size, ne + si.size + wi.size
         A = np.concatenate([dg.E, dg.C[:, si, :], dg.C[:, wi, :]], axis=1)  # (g, r, nx)
@@ -864,6 +979,87 @@ class ActiveSetProblem:
             dx = np.where(broken[:, None, :], np.nan, dx)
         return dx, ok
 
+    def _group_jacobian_qp(self, dg: LPData, res: FaceSolutions, Sg, Wg, ok, norms, parts):
+        """:meth:`_group_jacobian` of a quadratic objective.
+
+        The minimum-norm point and the first-stage multipliers ``z = (x, lam)``, ``lam = [y;
+        z_S]``, solve ``minimise |F|^2  s.t.  K z = beta`` with::
+
+            K = [[A_S, 0], [H, -A_S^T], [C_W, 0]],   beta = [b_S; -q; b_W]
+
+        (the face, its stationarity, the ``W`` rows; the optimal set of the face in ``(x,
+        lam)``, as :func:`invstat.sensitivity` differentiates the tie-break stage). ``K`` may
+        be rank deficient (a tie: the Hessian rows repeat the face's), so with its SVD
+        ``K^T = U_r s_r V_r^T`` and null space ``N``: ``mu = pinv(K^T) D z``, ``dz = pinv(K) rho
+        + N eta``, ``(N^T D N) eta = N^T (dK^T mu - D pinv(K) rho)``, ``rho = dbeta - dK z``;
+        a parameter for which ``rho`` leaves the range of ``K`` splits the tie (NaN)."""
+        nx, ne, m = self.nx, self.ne, self.m
+        fi = self.force_index
+        dq_s, dE_s, de_s, dC_s, dc_s, dH_s = parts
+        assert dg.H is not None
+        si, wi = np.flatnonzero(Sg), np.flatnonzero(Wg)
+        ns, nw = ne + si.size, wi.size
+        nz, nr = nx + ns, ns + nx + nw
+        g = dg.n_cases
+        q = dq_s.values.shape[2]
+        AS = np.concatenate([dg.E, dg.C[:, si, :]], axis=1)
+        K = np.zeros((g, nr, nz))
+        K[:, :ns, :nx] = AS
+        K[:, ns:ns + nx, :nx] = dg.H
+        K[:, ns:ns + nx, nx:] = -np.swapaxes(AS, 1, 2)
+        K[:, ns + nx:, :nx] = dg.C[:, wi, :]
+        x = np.where(np.isfinite(res.x), res.x, 0.0)
+        y = np.where(np.isfinite(res.y), res.y, 0.0)
+        zm = np.where(np.isfinite(res.z), res.z, 0.0)
+        z = np.concatenate([x, y, zm[:, si]], axis=1)
+        Dz = np.zeros((g, nz))
+        Dz[:, fi] = x[:, fi]
+        # rho = dbeta - dK z, block by block of K's rows
+        cx = dc_s.vector() + dC_s.times(x)  # (g, m, q)
+        rho = -np.concatenate([de_s.vector() + dE_s.times(x), cx[:, si],
+                               dq_s.vector() + dH_s.times(x) - dE_s.rtimes(y)
+                               - dC_s.rtimes(zm), cx[:, wi]], axis=1)  # (g, nr, q)
+        U, sv, Vt = np.linalg.svd(np.swapaxes(K, 1, 2), full_matrices=True)  # K^T = U s Vt
+        rank = np.sum(sv > RANK_RTOL * np.maximum(sv[:, :1], 1e-300), axis=1)
+        dx = np.full((g, nx, q), np.nan)
+        ok = ok.copy()
+        fscale = np.maximum(np.max(np.abs(x[:, fi]), axis=1), 1.0)
+        for r in np.unique(rank):
+            grp = np.flatnonzero(rank == r)
+            Ur, Nn = U[grp][:, :, :r], U[grp][:, :, r:]  # range of K^T, null space of K
+            Vr, sinv = np.swapaxes(Vt[grp][:, :r, :], 1, 2), 1.0 / sv[grp][:, :r]
+            mu = _mv(Vr, sinv * _mtv(Ur, Dz[grp]))  # (gr, nr)
+            okg = ok[grp] & (np.max(np.abs(_mtv(K[grp], mu) - Dz[grp]),
+                                           axis=1) <= 1e-9 * fscale[grp])
+            if nw:  # second-stage multipliers of W clearly positive
+                okg &= np.all(mu[:, ns + nx:] * norms[grp][:, wi]
+                              > tol.DEGENERATE_RTOL * fscale[grp][:, None], axis=1)
+            rg = rho[grp]
+            kr = np.matmul(Ur, sinv[:, :, None] * _mtm(Vr, rg))  # pinv(K) rho (gr, nz, q)
+            miss = np.max(np.abs(np.matmul(K[grp], kr) - rg), axis=1)
+            broken = miss > 1e-9 * (1.0 + np.max(np.abs(rg), axis=1))  # (gr, q)
+            mu_m = np.zeros((grp.size, m))
+            mu_m[:, si] = mu[:, ne:ns]
+            mu_m[:, wi] = mu[:, ns + nx:]
+            mu_h = mu[:, ns:ns + nx]
+            sub = [v.take(grp) for v in parts]
+            dKt_mu = np.concatenate([
+                sub[1].rtimes(mu[:, :ne]) + sub[3].rtimes(mu_m) + sub[5].times(mu_h),
+                -np.concatenate([sub[1].times(mu_h), sub[3].times(mu_h)[:, si]], axis=1)],
+                axis=1)  # (gr, nz, q)
+            dzg = kr
+            if Nn.shape[2]:
+                NF = Nn[:, fi, :]
+                M = _mtm(NF, NF)
+                okg &= np.linalg.eigvalsh(M)[:, 0] > NULL_FORCE_RTOL
+                Msafe = np.where(okg[:, None, None], M, np.eye(M.shape[1])[None])
+                Dkr = np.zeros_like(kr)
+                Dkr[:, fi, :] = kr[:, fi, :]
+                dzg = kr + np.matmul(Nn, np.linalg.solve(Msafe, _mtm(Nn, dKt_mu - Dkr)))
+            dx[grp] = np.where(broken[:, None, :], np.nan, dzg[:, :nx, :])
+            ok[grp] = okg
+        return dx, ok
+
     def stack_many(self, y: np.ndarray, z: np.ndarray) -> np.ndarray:
         """(c, n_multipliers): :meth:`Formulation.multipliers_from_kinds` of many cases."""
         eq_pos: list[int] = []
@@ -901,12 +1097,13 @@ class ActiveSetProblem:
         small counts ``d`` relative to its scale, however small the product."""
         d = self.data(np.asarray(p, float)[:, None])
         y, z = self.form.kind_multipliers(multipliers)
-        q, E, e, C, c = d.q[0], d.E[0], d.e[0], d.C[0], d.c[0]
         x = np.asarray(x, float)
+        E, e, C, c = d.E[0], d.e[0], d.C[0], d.c[0]
+        q = d.gradient(x[None])[0]  # the gradient at x (q for an LP)
         vals = C @ x + c
         bscale = 1.0 + float(np.max(np.abs(np.concatenate([e, c])), initial=0.0))
         qscale = 1.0 + float(np.max(np.abs(q), initial=0.0))
-        fun = float(q @ x)
+        fun = float(d.q[0] @ x) + (0.0 if d.H is None else 0.5 * float(x @ d.H[0] @ x))
         prim = max(float(np.max(np.abs(E @ x + e), initial=0.0)),
                    float(np.max(-vals, initial=0.0))) / bscale
         dual = max(float(np.max(np.abs(q - E.T @ y - C.T @ z), initial=0.0)),
@@ -920,11 +1117,13 @@ class ActiveSetProblem:
         return max(prim, dual, comp, abs(float(z @ vals)) / (1.0 + abs(fun)))
 
 
-def _strong(d: LPData, norms: np.ndarray, si: np.ndarray, zS: np.ndarray) -> np.ndarray:
+def _strong(grad: np.ndarray, norms: np.ndarray, si: np.ndarray, zS: np.ndarray
+            ) -> np.ndarray:
     """(g,) bool: every multiplier of ``S`` positive beyond ``DEGENERATE_RTOL`` of the
-    multiplier scale (:func:`~invstat.problem.kkt.multiplier_scale`)."""
+    multiplier scale (:func:`~invstat.problem.kkt.multiplier_scale`; ``grad`` (g, nx): the
+    objective's gradient)."""
     share = zS * norms[:, si]
-    mscale = np.maximum(np.max(np.abs(d.q), axis=1),
+    mscale = np.maximum(np.max(np.abs(grad), axis=1),
                         np.max(np.abs(share), axis=1, initial=0.0))
     return np.all(share > tol.DEGENERATE_RTOL * mscale[:, None], axis=1)
 
