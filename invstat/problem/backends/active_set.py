@@ -166,6 +166,18 @@ class LPData:
         """(c, nx) float: the objective's gradient ``q + H x`` at ``x`` ((c, nx))."""
         return self.q if self.H is None else self.q + _mv(self.H, x)
 
+    def gradient_scale(self, x: np.ndarray) -> np.ndarray:
+        """(c,) float: the scale of the gradient's terms at ``x`` ((c, nx)), the floor of the
+        multiplier scale (:func:`~invstat.problem.kkt.multiplier_scale`): ``|q|_inf`` of an
+        LP, and ``max(|q + H x|_inf, |H|_max max(1, |x|_inf))`` of a QP, whose gradient may
+        vanish at the optimum (``min_joint_reaction`` with zero reactions) while its
+        multipliers are rounding noise."""
+        if self.H is None:
+            return np.max(np.abs(self.q), axis=1)
+        xs = np.maximum(1.0, np.max(np.abs(x), axis=1))
+        return np.maximum(np.max(np.abs(self.gradient(x)), axis=1),
+                          np.max(np.abs(self.H), axis=(1, 2)) * xs)
+
 
 @dataclass
 class FaceSolutions:
@@ -483,7 +495,7 @@ class ActiveSetProblem:
         ok &= stat <= tol.KKT_RTOL
         zS = lam[:, ne:]
         norms = d.row_norms  # (g, m)
-        ok &= _strong(d.q, norms, si, zS)
+        ok &= _strong(np.max(np.abs(d.q), axis=1), norms, si, zS)
         # tied: the null space of [E; C_S] has a force part
         tied = (np.max(np.abs(N1[:, fi, :]), axis=(1, 2), initial=0.0) > FORCE_PART
                 if ns < nx else np.zeros(g, bool))
@@ -525,7 +537,7 @@ class ActiveSetProblem:
         lam = _tri_solve(R1, _mtv(Q1, grad))
         gscale = 1.0 + np.max(np.abs(grad), axis=1)
         ok &= np.max(np.abs(_mtv(AS, lam) - grad), axis=1) / gscale <= tol.KKT_RTOL
-        ok &= _strong(grad, d.row_norms, si, lam[:, ne:])
+        ok &= _strong(d.gradient_scale(x0), d.row_norms, si, lam[:, ne:])
         for k in np.unique(kplus):
             rows = np.flatnonzero(kplus == k)
             # eigh sorts ascending: the positive eigenvalues are the last k
@@ -651,7 +663,7 @@ class ActiveSetProblem:
         ok &= (np.max(np.abs(_mtv(A, lam) - d.q), axis=1) / qscale
                <= tol.KKT_RTOL)
         norms = d.row_norms
-        ok &= _strong(d.q, norms, si, lam[:, ne:])
+        ok &= _strong(np.max(np.abs(d.q), axis=1), norms, si, lam[:, ne:])
         free = np.ones(m, bool)
         free[si] = False
         _, _, violated = _feasible(d, norms, x, free)
@@ -690,10 +702,10 @@ class ActiveSetProblem:
         rows within ``tolerances.NEAR_ACTIVE_RTOL`` of their scale)."""
         _, z = self.form.kind_multipliers(multipliers)
         C, c0 = d.C[0], d.c[0]
-        q = d.gradient(np.asarray(x, float)[None])[0]
+        gscale = float(d.gradient_scale(np.asarray(x, float)[None])[0])
         norms = np.sum(np.abs(C), axis=1)
         share = z * norms
-        scale = max(float(np.max(np.abs(q), initial=0.0)),
+        scale = max(gscale,
                     float(np.max(np.abs(share), initial=0.0)), 1e-300)
         vals = C @ x + c0
         xscale = max(1.0, float(np.max(np.abs(x), initial=0.0)))
@@ -867,7 +879,7 @@ class ActiveSetProblem:
         Xs = X[rows]
         norms = d.row_norms
         share = Z * norms
-        mscale = np.maximum(np.max(np.abs(d.gradient(Xs)), axis=1),
+        mscale = np.maximum(d.gradient_scale(Xs),
                             np.max(np.abs(share), axis=1))
         S = share > tol.DEGENERATE_RTOL * mscale[:, None]
         vals = _mv(d.C, Xs) + d.c
@@ -1110,20 +1122,20 @@ class ActiveSetProblem:
                    float(np.max(-z, initial=0.0))) / qscale
         norms = np.sum(np.abs(C), axis=1)
         share = np.abs(z) * norms
-        mscale = max(float(np.max(np.abs(q), initial=0.0)),
+        mscale = max(float(d.gradient_scale(x[None])[0]),
                      float(np.max(share, initial=0.0)), 1e-300)
         rscale = np.maximum(1.0, norms * max(1.0, float(np.max(np.abs(x), initial=0.0))))
         comp = float(np.max(np.minimum(np.abs(vals) / rscale, share / mscale), initial=0.0))
         return max(prim, dual, comp, abs(float(z @ vals)) / (1.0 + abs(fun)))
 
 
-def _strong(grad: np.ndarray, norms: np.ndarray, si: np.ndarray, zS: np.ndarray
+def _strong(gscale: np.ndarray, norms: np.ndarray, si: np.ndarray, zS: np.ndarray
             ) -> np.ndarray:
     """(g,) bool: every multiplier of ``S`` positive beyond ``DEGENERATE_RTOL`` of the
-    multiplier scale (:func:`~invstat.problem.kkt.multiplier_scale`; ``grad`` (g, nx): the
-    objective's gradient)."""
+    multiplier scale (:func:`~invstat.problem.kkt.multiplier_scale`; ``gscale`` (g,):
+    :meth:`LPData.gradient_scale`)."""
     share = zS * norms[:, si]
-    mscale = np.maximum(np.max(np.abs(grad), axis=1),
+    mscale = np.maximum(gscale,
                         np.max(np.abs(share), axis=1, initial=0.0))
     return np.all(share > tol.DEGENERATE_RTOL * mscale[:, None], axis=1)
 
