@@ -23,8 +23,9 @@ sweep-1M          ``invstat sweep`` of 1,002,501 cases to Parquet (wall time and
 <conic name>      ``solve_batch`` of a criterion solved by Clarabel; baseline: a per-case
                   Python loop that rebuilds and solves the cvxpy problem (Clarabel).
 <ipopt name>      the same for criteria solved by Ipopt (cvxpy baseline with power cones).
-lp:<name>         ``solve_batch`` of an LP criterion with the minimum-norm tie-break (the compiled
-                  LP solver, steady state after one untimed run of the same size); baseline:
+lp:<name>         ``solve_batch`` of an LP-family criterion (min_force, min_max_activation,
+                  min_joint_reaction) with the minimum-norm tie-break (the compiled
+                  active-set solver, steady state after one untimed run of the same size); baseline:
                   the same batch with ``backend="clarabel"`` (the reference backend).
 lp:<name>+jacobian  the same with ``jacobian_batch`` (3 parameters).
 <name>+jacobian   ``jacobian_batch`` of an optimisation criterion (3 parameters: dtr,
@@ -300,10 +301,11 @@ def m_study_naive(_n):
     return {"cases": len(rows) * len(ALL_CRITERIA), "seconds": dt}
 
 
-# -- compiled LP solver rows (issue 15, LP part: min_force, min_max_activation) -------------------
-#: The LP criteria with the minimum-norm tie-break, solved by the compiled LP solver under
-#: backend="auto"; the reference is the same batch with backend="clarabel".
-LP_CRITERIA = ["min_force", "min_max_activation"]
+# -- compiled LP solver rows (issue 15, LP part: min_force, min_max_activation, and the QP
+# min_joint_reaction, whose Hessian is zero in the forces) ---------------------------------------
+#: The LP-family criteria with the minimum-norm tie-break, solved by the compiled active-set
+#: solver under backend="auto"; the reference is the same batch with backend="clarabel".
+LP_CRITERIA = ["min_force", "min_max_activation", "min_joint_reaction"]
 
 
 def m_lp(n, name, backend="auto", jac=False):
