@@ -471,7 +471,6 @@ class ActiveSetProblem:
         """Solve and certify every case of ``d`` on the row sets ``S``, ``W`` ((m,) bool,
         disjoint), batched (see the module docstring)."""
         g, nx, ne, m = d.n_cases, self.nx, self.ne, self.m
-        fi = self.force_index
         out = FaceSolutions.empty(g, nx, ne, m)
         out.S[:] = S
         out.W[:] = W
@@ -483,12 +482,33 @@ class ActiveSetProblem:
             vertex = self._vertex(d, si, out)
             if vertex is not None:
                 return vertex
+        if d.H is not None and not wi.size:
+            unique = self._qp_unique(d, si, out)
+            if unique is not None:
+                return unique
+        return self._evaluate_general(d, S, W)
+
+    def _evaluate_general(self, d: LPData, S: np.ndarray, W: np.ndarray) -> FaceSolutions:
+        """:meth:`evaluate` by the null-space solves (every case, every row set pair)."""
+        g, nx, ne, m = d.n_cases, self.nx, self.ne, self.m
+        out = FaceSolutions.empty(g, nx, ne, m)
+        out.S[:] = S
+        out.W[:] = W
+        si, wi = np.flatnonzero(S), np.flatnonzero(W)
         # -- stage 1: the multipliers of [E; C_S] (stationarity q = A_S^T [y; z_S]) ----------
         AS = np.concatenate([d.E, d.C[:, si, :]], axis=1)  # (g, ns, nx)
         bS = -np.concatenate([d.e, d.c[:, si]], axis=1)
         Q1, R1, N1, ok = _qr(np.transpose(AS, (0, 2, 1)))
         if d.H is not None:
             return self._evaluate_qp(d, si, wi, AS, bS, (Q1, R1, N1), ok, out)
+        return self._evaluate_lp(d, si, wi, AS, bS, (Q1, R1, N1), ok, out)
+
+    def _evaluate_lp(self, d: LPData, si, wi, AS, bS, factors, ok, out) -> FaceSolutions:
+        """:meth:`evaluate` of a linear objective past the vertex path."""
+        g, ne = d.n_cases, self.ne
+        fi = self.force_index
+        Q1, R1, N1 = factors
+        ns, nx = AS.shape[1], self.nx
         lam = _tri_solve(R1, _mtv(Q1, d.q))
         qscale = 1.0 + np.max(np.abs(d.q), axis=1)
         stat = np.max(np.abs(_mtv(AS, lam) - d.q), axis=1) / qscale
@@ -500,6 +520,59 @@ class ActiveSetProblem:
         tied = (np.max(np.abs(N1[:, fi, :]), axis=(1, 2), initial=0.0) > FORCE_PART
                 if ns < nx else np.zeros(g, bool))
         return self._stage2(d, si, wi, AS, bS, (Q1, R1, N1), ok, lam, tied, out)
+
+    def qp_kkt(self, d: LPData, si: np.ndarray, wi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``K`` (g, ns + nx + nw, nx + ns) and ``beta`` (g, ns + nx + nw) of a quadratic
+        objective on the row sets ``si``, ``wi``: ``K [x; y; z_S] = beta`` are the face
+        ``A_S x = b_S`` (``A_S = [E; C_S]``), its stationarity ``H x - A_S^T [y; z_S] = -q``
+        and the ``W`` rows ``C_W x + c_W = 0``."""
+        ne, nx = self.ne, self.nx
+        assert d.H is not None
+        ns, nw, g = ne + si.size, wi.size, d.n_cases
+        AS = np.concatenate([d.E, d.C[:, si, :]], axis=1)
+        K = np.zeros((g, ns + nx + nw, nx + ns))
+        K[:, :ns, :nx] = AS
+        K[:, ns:ns + nx, :nx] = d.H
+        K[:, ns:ns + nx, nx:] = -np.swapaxes(AS, 1, 2)
+        K[:, ns + nx:, :nx] = d.C[:, wi, :]
+        beta = -np.concatenate([d.e, d.c[:, si], d.q, d.c[:, wi]], axis=1)
+        return K, beta
+
+    def _qp_unique(self, d: LPData, si: np.ndarray, out: FaceSolutions) -> FaceSolutions | None:
+        """:meth:`evaluate` of a quadratic objective without ``W`` rows where the face's KKT
+        matrix (:meth:`qp_kkt`) is regular: a unique optimum (no tie), one batched inverse.
+        The cases whose matrix is near singular (a tie) go through the general path (None
+        if one matrix is exactly singular: the general path decides for all)."""
+        ne, m, nx = self.ne, self.m, self.nx
+        K, beta = self.qp_kkt(d, si, si[:0])
+        try:
+            Kinv = np.linalg.inv(K)
+        except np.linalg.LinAlgError:
+            return None
+        z = _mv(Kinv, beta)
+        x, lam = z[:, :nx], z[:, nx:]
+        cond = (np.max(np.sum(np.abs(K), axis=2), axis=1)
+                * np.max(np.sum(np.abs(Kinv), axis=2), axis=1))
+        regular = cond * RANK_RTOL < 1.0
+        grad = d.gradient(x)
+        AS = K[:, :ne + si.size, :nx]
+        ok = regular & (np.max(np.abs(_mtv(AS, lam) - grad), axis=1)
+                        / (1.0 + np.max(np.abs(grad), axis=1)) <= tol.KKT_RTOL)
+        norms = d.row_norms
+        ok &= _strong(d.gradient_scale(x), norms, si, lam[:, ne:])
+        free = np.ones(m, bool)
+        free[si] = False
+        _, _, violated = _feasible(d, norms, x, free)
+        ok &= (violated < 0) & np.all(np.isfinite(x), axis=1)
+        _fill(out, ok, x, lam, si, ne, m)
+        out.violated = violated
+        out.inverse = Kinv
+        if not regular.all():
+            rest = np.flatnonzero(~regular)
+            sub = self._evaluate_general(d.take(rest), out.S[0], out.W[0])
+            out.put(rest, sub)
+            out.inverse[rest] = np.nan  # (the general path's factors are not kept)
+        return out
 
     def _evaluate_qp(self, d: LPData, si, wi, AS, bS, factors, ok, out) -> FaceSolutions:
         """:meth:`evaluate` of a quadratic objective ``1/2 x^T H x + q^T x`` (convex).
@@ -1011,19 +1084,13 @@ class ActiveSetProblem:
         assert dg.H is not None
         si, wi = np.flatnonzero(Sg), np.flatnonzero(Wg)
         ns, nw = ne + si.size, wi.size
-        nz, nr = nx + ns, ns + nx + nw
+        nz = nx + ns
         g = dg.n_cases
         q = dq_s.values.shape[2]
-        AS = np.concatenate([dg.E, dg.C[:, si, :]], axis=1)
-        K = np.zeros((g, nr, nz))
-        K[:, :ns, :nx] = AS
-        K[:, ns:ns + nx, :nx] = dg.H
-        K[:, ns:ns + nx, nx:] = -np.swapaxes(AS, 1, 2)
-        K[:, ns + nx:, :nx] = dg.C[:, wi, :]
+        K, _ = self.qp_kkt(dg, si, wi)
         x = np.where(np.isfinite(res.x), res.x, 0.0)
         y = np.where(np.isfinite(res.y), res.y, 0.0)
         zm = np.where(np.isfinite(res.z), res.z, 0.0)
-        z = np.concatenate([x, y, zm[:, si]], axis=1)
         Dz = np.zeros((g, nz))
         Dz[:, fi] = x[:, fi]
         # rho = dbeta - dK z, block by block of K's rows
@@ -1031,6 +1098,13 @@ class ActiveSetProblem:
         rho = -np.concatenate([de_s.vector() + dE_s.times(x), cx[:, si],
                                dq_s.vector() + dH_s.times(x) - dE_s.rtimes(y)
                                - dC_s.rtimes(zm), cx[:, wi]], axis=1)  # (g, nr, q)
+        if not nw and not res.tied.any():
+            # a certified optimum that is not tied: K is the square, regular KKT matrix of the
+            # face (no null space, every rho in its range)
+            if res.inverse is not None and np.all(np.isfinite(res.inverse[ok])):
+                return np.matmul(res.inverse, rho)[:, :nx, :], ok
+            Ksafe = np.where(ok[:, None, None], K, np.eye(nz)[None])
+            return np.linalg.solve(Ksafe, rho)[:, :nx, :], ok
         U, sv, Vt = np.linalg.svd(np.swapaxes(K, 1, 2), full_matrices=True)  # K^T = U s Vt
         rank = np.sum(sv > RANK_RTOL * np.maximum(sv[:, :1], 1e-300), axis=1)
         dx = np.full((g, nx, q), np.nan)
