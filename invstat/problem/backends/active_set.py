@@ -483,9 +483,7 @@ class ActiveSetProblem:
             if vertex is not None:
                 return vertex
         if d.H is not None and not wi.size:
-            unique = self._qp_unique(d, si, out)
-            if unique is not None:
-                return unique
+            return self._qp_unique(d, si, out)
         return self._evaluate_general(d, S, W)
 
     def _evaluate_general(self, d: LPData, S: np.ndarray, W: np.ndarray) -> FaceSolutions:
@@ -538,24 +536,34 @@ class ActiveSetProblem:
         beta = -np.concatenate([d.e, d.c[:, si], d.q, d.c[:, wi]], axis=1)
         return K, beta
 
-    def _qp_unique(self, d: LPData, si: np.ndarray, out: FaceSolutions) -> FaceSolutions | None:
-        """:meth:`evaluate` of a quadratic objective without ``W`` rows where the face's KKT
-        matrix (:meth:`qp_kkt`) is regular: a unique optimum (no tie), one batched inverse.
-        The cases whose matrix is near singular (a tie) go through the general path (None
-        if one matrix is exactly singular: the general path decides for all)."""
+    def _qp_unique(self, d: LPData, si: np.ndarray, out: FaceSolutions) -> FaceSolutions:
+        """:meth:`evaluate` of a quadratic objective without ``W`` rows by the null-space
+        method where the reduced Hessian ``H_r = N_1^T H N_1`` is regular (every eigenvalue
+        above ``HESS_RTOL`` of the Hessian's scale: the rank rule of :meth:`_evaluate_qp`, so
+        the optimum is unique, no tie): ``x = x_p - N_1 H_r^{-1} N_1^T (H x_p + q)``. The other
+        cases (a tie) go through the general path. ``factors``: ``(Q_1, R_1^{-1}, N_1,
+        H_r^{-1})`` for the Jacobians."""
         ne, m, nx = self.ne, self.m, self.nx
-        K, beta = self.qp_kkt(d, si, si[:0])
-        try:
-            Kinv = np.linalg.inv(K)
-        except np.linalg.LinAlgError:
-            return None
-        z = _mv(Kinv, beta)
-        x, lam = z[:, :nx], z[:, nx:]
-        cond = (np.max(np.sum(np.abs(K), axis=2), axis=1)
-                * np.max(np.sum(np.abs(Kinv), axis=2), axis=1))
-        regular = cond * RANK_RTOL < 1.0
+        assert d.H is not None
+        H = d.H
+        AS = np.concatenate([d.E, d.C[:, si, :]], axis=1)
+        bS = -np.concatenate([d.e, d.c[:, si]], axis=1)
+        Q1, R1, N1, full = _qr(np.transpose(AS, (0, 2, 1)))
+        xp = _mv(Q1, _tri_solve(R1, bS, transpose=True))
+        nn1 = nx - AS.shape[1]
+        regular = full.copy()
+        if nn1:
+            Hr = _mtm(N1, np.matmul(H, N1))
+            Hr = 0.5 * (Hr + np.swapaxes(Hr, 1, 2))
+            hscale = np.maximum(np.max(np.abs(H), axis=(1, 2)), 1e-300)
+            regular &= np.linalg.eigvalsh(Hr)[:, 0] > HESS_RTOL * hscale
+            Hri = np.linalg.inv(np.where(regular[:, None, None], Hr, np.eye(nn1)[None]))
+            x = xp - _mv(N1, _mv(Hri, _mtv(N1, _mv(H, xp) + d.q)))
+        else:
+            Hri = np.zeros((d.n_cases, 0, 0))
+            x = xp
         grad = d.gradient(x)
-        AS = K[:, :ne + si.size, :nx]
+        lam = _tri_solve(R1, _mtv(Q1, grad))
         ok = regular & (np.max(np.abs(_mtv(AS, lam) - grad), axis=1)
                         / (1.0 + np.max(np.abs(grad), axis=1)) <= tol.KKT_RTOL)
         norms = d.row_norms
@@ -566,12 +574,10 @@ class ActiveSetProblem:
         ok &= (violated < 0) & np.all(np.isfinite(x), axis=1)
         _fill(out, ok, x, lam, si, ne, m)
         out.violated = violated
-        out.inverse = Kinv
+        out.factors = (Q1, R1, N1, Hri)
         if not regular.all():
             rest = np.flatnonzero(~regular)
-            sub = self._evaluate_general(d.take(rest), out.S[0], out.W[0])
-            out.put(rest, sub)
-            out.inverse[rest] = np.nan  # (the general path's factors are not kept)
+            out.put(rest, self._evaluate_general(d.take(rest), out.S[0], out.W[0]))
         return out
 
     def _evaluate_qp(self, d: LPData, si, wi, AS, bS, factors, ok, out) -> FaceSolutions:
@@ -1087,7 +1093,6 @@ class ActiveSetProblem:
         nz = nx + ns
         g = dg.n_cases
         q = dq_s.values.shape[2]
-        K, _ = self.qp_kkt(dg, si, wi)
         x = np.where(np.isfinite(res.x), res.x, 0.0)
         y = np.where(np.isfinite(res.y), res.y, 0.0)
         zm = np.where(np.isfinite(res.z), res.z, 0.0)
@@ -1101,10 +1106,19 @@ class ActiveSetProblem:
         if not nw and not res.tied.any():
             # a certified optimum that is not tied: K is the square, regular KKT matrix of the
             # face (no null space, every rho in its range)
-            if res.inverse is not None and np.all(np.isfinite(res.inverse[ok])):
-                return np.matmul(res.inverse, rho)[:, :nx, :], ok
+            # (every certified case that is not tied has a regular reduced Hessian: the
+            # null-space factors of the solve, A dx = rho_A, N1^T (H dx - rho_H) = 0)
+            if res.factors is not None and len(res.factors) == 4:
+                Q1, R1, N1, Hri = res.factors
+                dxp = np.matmul(Q1, _tri_solve(R1, rho[:, :ns], transpose=True))
+                if not N1.shape[2]:
+                    return dxp, ok
+                rH = rho[:, ns:ns + nx] - np.matmul(dg.H, dxp)
+                return dxp + np.matmul(N1, np.matmul(Hri, _mtm(N1, rH))), ok
+            K, _ = self.qp_kkt(dg, si, wi)
             Ksafe = np.where(ok[:, None, None], K, np.eye(nz)[None])
             return np.linalg.solve(Ksafe, rho)[:, :nx, :], ok
+        K, _ = self.qp_kkt(dg, si, wi)
         U, sv, Vt = np.linalg.svd(np.swapaxes(K, 1, 2), full_matrices=True)  # K^T = U s Vt
         rank = np.sum(sv > RANK_RTOL * np.maximum(sv[:, :1], 1e-300), axis=1)
         dx = np.full((g, nx, q), np.nan)
