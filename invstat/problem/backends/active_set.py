@@ -371,6 +371,13 @@ class ActiveSetProblem:
         self._c_slice = slice(start, start + crow.size)
         self._c_rows = np.zeros((crow.size, self._patterns[3][0]))
         self._c_rows[np.arange(crow.size), crow] = 1.0
+        # the bound rows: inequality rows with one structural nonzero (F_i >= 0, F_i <= Fmax_i)
+        ccol = self._patterns[3][3]
+        counts = np.bincount(crow, minlength=self._patterns[3][0])
+        #: (m,) int: the variable a bound row bounds (-1: a general row)
+        self.bound_variable = np.full(self._patterns[3][0], -1, np.intp)
+        single = np.flatnonzero(counts == 1)
+        self.bound_variable[crow[np.isin(crow, single)]] = ccol[np.isin(crow, single)]
         self._maps: dict[tuple[str, int], ca.Function] = {}
         self._kernels: dict[tuple, Kernel] = {}
         self._last: tuple[np.ndarray, list[tuple]] | None = None
@@ -536,41 +543,77 @@ class ActiveSetProblem:
         beta = -np.concatenate([d.e, d.c[:, si], d.q, d.c[:, wi]], axis=1)
         return K, beta
 
+    def qp_partition(self, si: np.ndarray):
+        """The rows ``si`` of ``S`` split for the null-space solve of a QP: ``(sb, pinned,
+        sg, free)``: the bound rows and the variables they pin, the general rows, the other
+        variables; None where two bound rows pin one variable."""
+        bv = self.bound_variable[si]
+        sb, sg = si[bv >= 0], si[bv < 0]
+        pinned = bv[bv >= 0]
+        if np.unique(pinned).size < pinned.size:
+            return None
+        free = np.setdiff1d(np.arange(self.nx), pinned)
+        return sb, pinned, sg, free
+
     def _qp_unique(self, d: LPData, si: np.ndarray, out: FaceSolutions) -> FaceSolutions:
         """:meth:`evaluate` of a quadratic objective without ``W`` rows by the null-space
-        method where the reduced Hessian ``H_r = N_1^T H N_1`` is regular (every eigenvalue
-        above ``HESS_RTOL`` of the Hessian's scale: the rank rule of :meth:`_evaluate_qp`, so
-        the optimum is unique, no tie): ``x = x_p - N_1 H_r^{-1} N_1^T (H x_p + q)``. The other
-        cases (a tie) go through the general path. ``factors``: ``(Q_1, R_1^{-1}, N_1,
-        H_r^{-1})`` for the Jacobians."""
+        method where the reduced Hessian is regular (every eigenvalue above ``HESS_RTOL`` of
+        the Hessian's scale: the rank rule of :meth:`_evaluate_qp`, so the optimum is unique,
+        no tie); the other cases (a tie) go through the general path.
+
+        The bound rows of ``S`` pin their variables ``x_P`` (:meth:`qp_partition`); on the
+        free variables ``x_f`` the face is ``A_f x_f = b - A_P x_P`` (``A = [E; C_g]``, the
+        general rows), ``x_f = x_p + N u``, ``H_r = N^T H_ff N``, ``u = -H_r^{-1} N^T (H_ff x_p
+        + H_fP x_P + q_f)``; the multipliers of ``A`` from the free variables' stationarity,
+        those of the bound rows from the pinned ones'. ``factors``: ``(Q, R^{-1}, N,
+        H_r^{-1})`` of ``A_f^T`` (:func:`_qr`) for the Jacobians."""
         ne, m, nx = self.ne, self.m, self.nx
         assert d.H is not None
+        part = self.qp_partition(si)
+        if part is None:
+            return self._evaluate_general(d, out.S[0], out.W[0])
+        sb, pinned, sg, free = part
+        g = d.n_cases
         H = d.H
-        AS = np.concatenate([d.E, d.C[:, si, :]], axis=1)
-        bS = -np.concatenate([d.e, d.c[:, si]], axis=1)
-        Q1, R1, N1, full = _qr(np.transpose(AS, (0, 2, 1)))
-        xp = _mv(Q1, _tri_solve(R1, bS, transpose=True))
-        nn1 = nx - AS.shape[1]
-        regular = full.copy()
+        cb = d.C[:, sb, pinned]  # (g, nb): the bound rows' coefficients
+        x = np.zeros((g, nx))
+        x[:, pinned] = -d.c[:, sb] / np.where(cb != 0.0, cb, 1.0)
+        A = np.concatenate([d.E, d.C[:, sg, :]], axis=1)  # (g, ng, nx)
+        Af = A[:, :, free]
+        b = -np.concatenate([d.e, d.c[:, sg]], axis=1) - _mv(A[:, :, pinned], x[:, pinned])
+        Q1, R1, N1, full = _qr(np.transpose(Af, (0, 2, 1)))
+        regular = full & np.all(cb != 0.0, axis=1)
+        xf = _mv(Q1, _tri_solve(R1, b, transpose=True))
+        nn1 = N1.shape[2]
+        Hff = H[:, free][:, :, free]
         if nn1:
-            Hr = _mtm(N1, np.matmul(H, N1))
+            Hr = _mtm(N1, np.matmul(Hff, N1))
             Hr = 0.5 * (Hr + np.swapaxes(Hr, 1, 2))
             hscale = np.maximum(np.max(np.abs(H), axis=(1, 2)), 1e-300)
             regular &= np.linalg.eigvalsh(Hr)[:, 0] > HESS_RTOL * hscale
             Hri = np.linalg.inv(np.where(regular[:, None, None], Hr, np.eye(nn1)[None]))
-            x = xp - _mv(N1, _mv(Hri, _mtv(N1, _mv(H, xp) + d.q)))
+            gf = _mv(Hff, xf) + _mv(H[:, free][:, :, pinned], x[:, pinned]) + d.q[:, free]
+            xf = xf - _mv(N1, _mv(Hri, _mtv(N1, gf)))
         else:
-            Hri = np.zeros((d.n_cases, 0, 0))
-            x = xp
+            Hri = np.zeros((g, 0, 0))
+        x[:, free] = xf
         grad = d.gradient(x)
-        lam = _tri_solve(R1, _mtv(Q1, grad))
+        lam_g = _tri_solve(R1, _mtv(Q1, grad[:, free]))
+        z_b = (grad[:, pinned] - _mtv(A[:, :, pinned], lam_g)) / np.where(cb != 0.0, cb, 1.0)
+        # [y; z_S] in the order of si
+        lam = np.empty((g, ne + si.size))
+        lam[:, :ne] = lam_g[:, :ne]
+        pos = {int(r): k for k, r in enumerate(si)}
+        lam[:, [ne + pos[int(r)] for r in sg]] = lam_g[:, ne:]
+        lam[:, [ne + pos[int(r)] for r in sb]] = z_b
+        AS = np.concatenate([d.E, d.C[:, si, :]], axis=1)
         ok = regular & (np.max(np.abs(_mtv(AS, lam) - grad), axis=1)
                         / (1.0 + np.max(np.abs(grad), axis=1)) <= tol.KKT_RTOL)
         norms = d.row_norms
         ok &= _strong(d.gradient_scale(x), norms, si, lam[:, ne:])
-        free = np.ones(m, bool)
-        free[si] = False
-        _, _, violated = _feasible(d, norms, x, free)
+        rest_rows = np.ones(m, bool)
+        rest_rows[si] = False
+        _, _, violated = _feasible(d, norms, x, rest_rows)
         ok &= (violated < 0) & np.all(np.isfinite(x), axis=1)
         _fill(out, ok, x, lam, si, ne, m)
         out.violated = violated
@@ -1108,13 +1151,29 @@ class ActiveSetProblem:
             # face (no null space, every rho in its range)
             # (every certified case that is not tied has a regular reduced Hessian: the
             # null-space factors of the solve, A dx = rho_A, N1^T (H dx - rho_H) = 0)
-            if res.factors is not None and len(res.factors) == 4:
+            part = self.qp_partition(si)
+            if res.factors is not None and len(res.factors) == 4 and part is not None:
+                # the rows of rho in the order of K: [E; C_S (si order)]; the bound rows pin
+                # dx_P, the rest as in _qp_unique
                 Q1, R1, N1, Hri = res.factors
-                dxp = np.matmul(Q1, _tri_solve(R1, rho[:, :ns], transpose=True))
-                if not N1.shape[2]:
-                    return dxp, ok
-                rH = rho[:, ns:ns + nx] - np.matmul(dg.H, dxp)
-                return dxp + np.matmul(N1, np.matmul(Hri, _mtm(N1, rH))), ok
+                sb, pinned, sg, free = part
+                pos = {int(r): k for k, r in enumerate(si)}
+                ib = np.array([ne + pos[int(r)] for r in sb], np.intp)
+                ig = np.concatenate([np.arange(ne), [ne + pos[int(r)] for r in sg]]).astype(
+                    np.intp)
+                cb = dg.C[:, sb, pinned]
+                dx = np.zeros((g, nx, q))
+                dx[:, pinned, :] = rho[:, ib, :] / np.where(cb != 0.0, cb, 1.0)[:, :, None]
+                A = np.concatenate([dg.E, dg.C[:, sg, :]], axis=1)
+                rg = rho[:, ig, :] - np.matmul(A[:, :, pinned], dx[:, pinned, :])
+                dxf = np.matmul(Q1, _tri_solve(R1, rg, transpose=True))
+                if N1.shape[2]:
+                    Hf = dg.H[:, free, :]
+                    rH = (rho[:, ns:ns + nx, :][:, free, :] - np.matmul(Hf[:, :, free], dxf)
+                          - np.matmul(Hf[:, :, pinned], dx[:, pinned, :]))
+                    dxf = dxf + np.matmul(N1, np.matmul(Hri, _mtm(N1, rH)))
+                dx[:, free, :] = dxf
+                return dx, ok
             K, _ = self.qp_kkt(dg, si, wi)
             Ksafe = np.where(ok[:, None, None], K, np.eye(nz)[None])
             return np.linalg.solve(Ksafe, rho)[:, :nx, :], ok
