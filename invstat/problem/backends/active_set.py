@@ -143,10 +143,14 @@ class LPData:
     c: np.ndarray
     norms: np.ndarray | None = None
     H: np.ndarray | None = None
+    #: (c,) float: ``max |H_ij|`` (computed from ``H`` when not given)
+    hmax: np.ndarray | None = None
 
     def __post_init__(self):
         if self.norms is None:
             object.__setattr__(self, "norms", np.abs(self.C).sum(axis=2))
+        if self.H is not None and self.hmax is None:
+            object.__setattr__(self, "hmax", np.max(np.abs(self.H), axis=(1, 2)))
 
     @property
     def row_norms(self) -> np.ndarray:
@@ -160,7 +164,8 @@ class LPData:
 
     def take(self, rows) -> LPData:
         return LPData(self.q[rows], self.E[rows], self.e[rows], self.C[rows], self.c[rows],
-                      self.row_norms[rows], None if self.H is None else self.H[rows])
+                      self.row_norms[rows], None if self.H is None else self.H[rows],
+                      None if self.hmax is None else self.hmax[rows])
 
     def gradient(self, x: np.ndarray) -> np.ndarray:
         """(c, nx) float: the objective's gradient ``q + H x`` at ``x`` ((c, nx))."""
@@ -174,9 +179,9 @@ class LPData:
         multipliers are rounding noise."""
         if self.H is None:
             return np.max(np.abs(self.q), axis=1)
+        assert self.hmax is not None
         xs = np.maximum(1.0, np.max(np.abs(x), axis=1))
-        return np.maximum(np.max(np.abs(self.gradient(x)), axis=1),
-                          np.max(np.abs(self.H), axis=(1, 2)) * xs)
+        return np.maximum(np.max(np.abs(self.gradient(x)), axis=1), self.hmax * xs)
 
 
 @dataclass
@@ -371,6 +376,7 @@ class ActiveSetProblem:
         self._c_slice = slice(start, start + crow.size)
         self._c_rows = np.zeros((crow.size, self._patterns[3][0]))
         self._c_rows[np.arange(crow.size), crow] = 1.0
+        self._h_slice = slice(start + crow.size + self._patterns[4][2].size, None)
         # the bound rows: inequality rows with one structural nonzero (F_i >= 0, F_i <= Fmax_i)
         ccol = self._patterns[3][3]
         counts = np.bincount(crow, minlength=self._patterns[3][0])
@@ -441,7 +447,9 @@ class ActiveSetProblem:
         q, E, e, C, c0 = arrays[:5]
         return LPData(q=q[:, :, 0], E=E, e=e[:, :, 0], C=C, c=c0[:, :, 0],
                       norms=np.abs(packed[:, self._c_slice]) @ self._c_rows,
-                      H=arrays[5] if self.quadratic else None)
+                      H=arrays[5] if self.quadratic else None,
+                      hmax=(np.max(np.abs(packed[:, self._h_slice]), axis=1)
+                            if self.quadratic else None))
 
     def unpack_derivatives(self, dpacked: np.ndarray, q: int, drows: np.ndarray,
                            ) -> list[SparseDerivative]:
@@ -589,7 +597,8 @@ class ActiveSetProblem:
         if nn1:
             Hr = _mtm(N1, np.matmul(Hff, N1))
             Hr = 0.5 * (Hr + np.swapaxes(Hr, 1, 2))
-            hscale = np.maximum(np.max(np.abs(H), axis=(1, 2)), 1e-300)
+            assert d.hmax is not None
+            hscale = np.maximum(d.hmax, 1e-300)
             regular &= np.linalg.eigvalsh(Hr)[:, 0] > HESS_RTOL * hscale
             Hri = np.linalg.inv(np.where(regular[:, None, None], Hr, np.eye(nn1)[None]))
             gf = _mv(Hff, xf) + _mv(H[:, free][:, :, pinned], x[:, pinned]) + d.q[:, free]
@@ -642,7 +651,8 @@ class ActiveSetProblem:
         H = d.H
         nn1 = nx - AS.shape[1]
         xp = _mv(Q1, _tri_solve(R1, bS, transpose=True))
-        hscale = np.maximum(np.max(np.abs(H), axis=(1, 2)), 1e-300)
+        assert d.hmax is not None
+        hscale = np.maximum(d.hmax, 1e-300)
         if nn1:
             Hr = _mtm(N1, np.matmul(H, N1))
             w, V = np.linalg.eigh(0.5 * (Hr + np.swapaxes(Hr, 1, 2)))
