@@ -32,12 +32,14 @@ one-at-a-time ones (the reference path; ``CaseResults.fallback`` counts them). A
 certified solver plugs in as another backend: its uncertified cases take the same fallback.
 
 The compiled LP solver (:mod:`invstat.problem.backends.active_set`) is that solver for linear
-objectives without cones: under ``backend="auto"`` (and ``tie_break="min_norm"``) both
-:meth:`CompiledOptimisation.solve` and :meth:`CompiledOptimisation.solve_many` run it first
-(its data kernel specialised to a chunk's varied entries in a batch); its certified cases are
-reported as they are (the exact minimum-norm tie-break and ``nonunique`` flag included; the
-force ranges in ``solve()`` only), the others by the reference backend as above. Whatever the
-route, the tie-break of a linear objective is the exact one
+objectives without cones, and for quadratic ones whose Hessian is zero in the forces
+(:func:`~invstat.problem.backends.active_set.eligible`): under ``backend="auto"`` (and
+``tie_break="min_norm"``) both :meth:`CompiledOptimisation.solve` and
+:meth:`CompiledOptimisation.solve_many` run it first (its data kernel specialised to a
+chunk's varied entries in a batch); its certified cases are reported as they are (the exact
+minimum-norm tie-break and ``nonunique`` flag included; the force ranges in ``solve()``
+only), the others by the reference backend as above. Whatever the route, the tie-break of
+such an objective is the exact one
 (:class:`~invstat.problem.uniqueness.ExactTieBreak`).
 """
 

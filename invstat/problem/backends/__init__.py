@@ -6,7 +6,8 @@
 ``ipopt`` (:mod:`.ipopt`)
     Any smooth objective, through ``casadi.nlpsol``.
 ``active_set`` (:mod:`.active_set`)
-    The compiled LP solver: linear objectives with zero and nonnegative rows, solved exactly
+    The compiled LP solver: linear objectives (and quadratic ones whose Hessian is zero in
+    the muscle forces, ``min_joint_reaction``) with zero and nonnegative rows, solved exactly
     on certified active sets (minimum-norm tie-break included); the compiled problem uses it
     under ``backend="auto"`` and re-solves its uncertified cases with Clarabel.
 

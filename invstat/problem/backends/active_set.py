@@ -1,4 +1,5 @@
-"""The compiled LP solver: exact vertices and minimum-norm tie-breaks on guessed active sets.
+"""The compiled LP solver: exact vertices and minimum-norm tie-breaks on guessed active sets
+(linear objectives, and quadratic ones without a force term in their Hessian).
 
 For a linear objective with affine ``zero`` and ``nonneg`` rows (``min_force``,
 ``min_max_activation``, unilateral supports included; no cones)::
@@ -23,6 +24,19 @@ multipliers of any optimal dual (complementary slackness), and the reported poin
 Where ``O`` is one point (the usual vertex) this *is* that vertex. No row is relaxed. The cases
 that share a guess are solved together: one batched inverse of ``[E; C_S]`` for a vertex, else
 one complete QR of ``[E; C_S; C_W]^T`` (its range and null space) and a triangular inverse.
+
+**Quadratic objectives** ``1/2 x^T H x + q^T x`` (``H`` PSD; :func:`eligible` takes those whose
+Hessian is structurally zero in the forces, the LP family's ``min_joint_reaction``): every
+optimum has the same ``H x`` and gradient ``g``, so the optimal set is exactly ``O = {x
+feasible : H x = H x*, C_S x + c_S = 0}`` (:mod:`invstat.problem.uniqueness`). On a guessed
+``S`` (:meth:`ActiveSetProblem._evaluate_qp`): a stationary point of the face from the reduced
+Hessian ``N_1^T H N_1`` (pseudo-inverse on its positive eigenspace ``V_+``), the multipliers
+from ``[E; C_S]^T [y; z_S] = g`` (the certificate's rules with ``g`` for ``q``; the multiplier
+scale at least ``max|H| max(1, |x|)``, :meth:`LPData.gradient_scale`), then the minimum-norm
+stage above with the rows ``P = (N_1 V_+)^T`` held at ``P x*`` added (``H x = H x*`` on the
+face); tied where ``N_1 V_0`` has a force part. A unique optimum without ``W`` rows (the usual
+case) is solved directly by the null-space method with the bound rows of ``S`` pinning their
+variables first (:meth:`ActiveSetProblem._qp_unique`).
 
 Certificate (per case, :meth:`ActiveSetProblem.evaluate`): ``[E; C_S]`` and ``[E; C_S; C_W]``
 of full row rank; stationarity to ``tolerances.KKT_RTOL``; each multiplier of ``S`` positive
@@ -52,7 +66,9 @@ minimum-norm solve on the certified row sets, batched per row-set group (the fac
 of the solve of the same chunk reused); a parameter that breaks a tie (the stationarity
 ``q = [E; C_S]^T [y; z_S]`` cannot be kept to first order) gets NaN, and a case with a row near
 its bound outside ``S`` and ``W`` or a vanishing second-stage multiplier is left to the
-one-at-a-time analysis (:mod:`invstat.derivatives.optimisation`).
+one-at-a-time analysis (:mod:`invstat.derivatives.optimisation`). For a quadratic objective
+the tie-break system in ``(x, y, z_S)`` is differentiated (:meth:`ActiveSetProblem.
+_group_jacobian_qp`; the factors of the null-space solve for a unique optimum).
 """
 
 from __future__ import annotations
