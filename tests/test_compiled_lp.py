@@ -291,17 +291,22 @@ def test_fallback_counted_and_equal_to_reference():
     key = "muscles.m1.insertion.y"
     arms = np.array([30.0, 30.0 * (1 + 1e-7), 31.0, 30.0 * (1 - 2e-7), 29.0, 30.0])
     built_to_fail = np.array([False, True, False, True, False, False])
-    cp, eq = problem(model, "min_force")
-    ref_cp, _ = problem(model, "min_force", backend="clarabel")
-    base = eq.parameter_vector()
-    chunk = CaseChunk((eq.index(key),), (key,), base, arms[:, None])
+    assert_fallback(model, "min_force", key, arms, built_to_fail)
+
+
+def assert_fallback(model, name, key, values, built_to_fail) -> None:
+    """The batch of ``values`` of the parameter ``key``: ``CaseResults.fallback`` counts the
+    cases ``built_to_fail``, whose answers are the reference backend's (as solve() gives
+    them); the others are certified by the compiled solver."""
+    cp, eq = problem(model, name)
+    ref_cp, _ = problem(model, name, backend="clarabel")
+    chunk = CaseChunk((eq.index(key),), (key,), eq.parameter_vector(), values[:, None])
     out = cp.solve_many(chunk)
     assert out.fallback == int(built_to_fail.sum())
     assert out.method == "batch_active_set"
-    for i in range(arms.size):
-        p = chunk.parameters(i)
-        one = invstat.solve(model, "min_force", params={key: float(arms[i])})
-        ref = ref_cp.solve(p)
+    for i in range(values.size):
+        one = invstat.solve(model, name, params={key: float(values[i])})
+        ref = ref_cp.solve(chunk.parameters(i))
         np.testing.assert_array_equal(out.forces[i], one.x)
         if built_to_fail[i]:
             assert one.solver == "clarabel"
@@ -309,7 +314,9 @@ def test_fallback_counted_and_equal_to_reference():
             assert one.status == ref.status and one.nonunique == ref.nonunique
         else:
             assert one.solver == "active_set"
-    face, _ = lp_of(cp).solve_faces(chunk.P)  # type: ignore[union-attr]
+    lp = lp_of(cp)
+    assert lp is not None
+    face, _ = lp.solve_faces(chunk.P)
     np.testing.assert_array_equal(face.certified, ~built_to_fail)
 
 

@@ -13,7 +13,7 @@ import highspy
 import numpy as np
 import pytest
 from problems import hinge_dict, vertical_muscle
-from test_compiled_lp import JAC_WRT, central_difference, problem
+from test_compiled_lp import JAC_WRT, assert_fallback, central_difference, problem
 
 import invstat
 from invstat.problem.backends import ActiveSetProblem
@@ -162,25 +162,7 @@ def test_fallback_counted_and_equal_to_reference():
     key = "muscles.m2.insertion.y"
     arms = np.array([29.0, 30 * (1 - 1e-7), 30.0, 30 * (1 + 1e-7), 31.0, 30 * (1 - 3e-7), 25.0])
     built_to_fail = np.array([False, True, False, False, False, True, False])
-    cp, eq = problem(model, NAME)
-    ref_cp, _ = problem(model, NAME, backend="clarabel")
-    chunk = CaseChunk((eq.index(key),), (key,), eq.parameter_vector(), arms[:, None])
-    out = cp.solve_many(chunk)
-    assert out.method == "batch_active_set"
-    assert out.fallback == int(built_to_fail.sum())
-    for i in range(arms.size):
-        one = invstat.solve(model, NAME, params={key: float(arms[i])})
-        ref = ref_cp.solve(chunk.parameters(i))
-        np.testing.assert_array_equal(out.forces[i], one.x)
-        if built_to_fail[i]:
-            assert one.solver == "clarabel"
-            np.testing.assert_allclose(one.x, ref.x, rtol=0, atol=1e-12 * max(ref.x))
-            assert one.status == ref.status and one.nonunique == ref.nonunique
-        else:
-            assert one.solver == "active_set"
-    assert cp.compiled_lp is not None
-    face, _ = cp.compiled_lp.solve_faces(chunk.P)
-    np.testing.assert_array_equal(face.certified, ~built_to_fail)
+    assert_fallback(model, NAME, key, arms, built_to_fail)
 
 
 def test_batch_jacobians_equal_sensitivity_and_differences():

@@ -22,8 +22,10 @@ multipliers of any optimal dual (complementary slackness), and the reported poin
 **minimum-norm tie-break**: the unique minimiser of ``|F|^2`` over ``O``, the solution of
 ``minimise |F|^2  s.t.  E x + e = 0, C_S x + c_S = 0, C_W x + c_W = 0`` (a null-space solve).
 Where ``O`` is one point (the usual vertex) this *is* that vertex. No row is relaxed. The cases
-that share a guess are solved together: one batched inverse of ``[E; C_S]`` for a vertex, else
-one complete QR of ``[E; C_S; C_W]^T`` (its range and null space) and a triangular inverse.
+that share a guess are solved together: for a vertex (``[E; C_S]`` square) the bound rows of
+``S`` (``F_i = 0``, ``F_i = Fmax_i``) pin their variables and one small QR solves the rest
+(:meth:`ActiveSetProblem._pinned_solve`), else one complete QR of ``[E; C_S; C_W]^T`` (its
+range and null space) and a triangular inverse.
 
 **Quadratic objectives** ``1/2 x^T H x + q^T x`` (``H`` PSD; :func:`eligible` takes those whose
 Hessian is structurally zero in the forces, the LP family's ``min_joint_reaction``): every
@@ -36,7 +38,7 @@ scale at least ``max|H| max(1, |x|)``, :meth:`LPData.gradient_scale`), then the 
 stage above with the rows ``P = (N_1 V_+)^T`` held at ``P x*`` added (``H x = H x*`` on the
 face); tied where ``N_1 V_0`` has a force part. A unique optimum without ``W`` rows (the usual
 case) is solved directly by the null-space method with the bound rows of ``S`` pinning their
-variables first (:meth:`ActiveSetProblem._qp_unique`).
+variables first (:meth:`ActiveSetProblem._pinned_solve`).
 
 Certificate (per case, :meth:`ActiveSetProblem.evaluate`): ``[E; C_S]`` and ``[E; C_S; C_W]``
 of full row rank; stationarity to ``tolerances.KKT_RTOL``; each multiplier of ``S`` positive
@@ -236,9 +238,8 @@ class FaceSolutions:
     W: np.ndarray
     violated: np.ndarray
     negative: np.ndarray
-    #: (c, nx, nx) inverse of ``[E; C_S]`` where the evaluation took the vertex path
-    inverse: np.ndarray | None = None
-    #: ``(Q1, R1^{-1}, Q2)`` of ``[E; C_S; C_W]^T`` (:func:`_qr`) on the general path
+    #: ``(Q1, R1^{-1}, Q2)`` of ``[E; C_S; C_W]^T`` (:func:`_qr`) on the general path of an LP,
+    #: ``(Q, R^{-1}, N, H_r^{-1})`` of :meth:`ActiveSetProblem._pinned_solve`
     factors: tuple | None = None
 
     @classmethod
@@ -509,12 +510,8 @@ class ActiveSetProblem:
         ns, r = ne + si.size, ne + si.size + wi.size
         if r > nx or g == 0:
             return out
-        if ns == nx and not wi.size and d.H is None:
-            vertex = self._vertex(d, si, out)
-            if vertex is not None:
-                return vertex
-        if d.H is not None and not wi.size:
-            return self._qp_unique(d, si, out)
+        if not wi.size and (d.H is not None or ns == nx):
+            return self._pinned_solve(d, si, out)
         return self._evaluate_general(d, S, W)
 
     def _evaluate_general(self, d: LPData, S: np.ndarray, W: np.ndarray) -> FaceSolutions:
@@ -579,9 +576,10 @@ class ActiveSetProblem:
         free = np.setdiff1d(np.arange(self.nx), pinned)
         return sb, pinned, sg, free
 
-    def _qp_unique(self, d: LPData, si: np.ndarray, out: FaceSolutions) -> FaceSolutions:
-        """:meth:`evaluate` of a quadratic objective without ``W`` rows by the null-space
-        method where the reduced Hessian is regular (every eigenvalue above ``HESS_RTOL`` of
+    def _pinned_solve(self, d: LPData, si: np.ndarray, out: FaceSolutions) -> FaceSolutions:
+        """:meth:`evaluate` without ``W`` rows of a vertex of an LP (``[E; C_S]`` square) or
+        of a quadratic objective, by the null-space method, where the reduced Hessian is
+        regular (every eigenvalue above ``HESS_RTOL`` of
         the Hessian's scale: the rank rule of :meth:`_evaluate_qp`, so the optimum is unique,
         no tie); the other cases (a tie) go through the general path.
 
@@ -591,8 +589,7 @@ class ActiveSetProblem:
         + H_fP x_P + q_f)``; the multipliers of ``A`` from the free variables' stationarity,
         those of the bound rows from the pinned ones'. ``factors``: ``(Q, R^{-1}, N,
         H_r^{-1})`` of ``A_f^T`` (:func:`_qr`) for the Jacobians."""
-        ne, m, nx = self.ne, self.m, self.nx
-        assert d.H is not None
+        ne, nx = self.ne, self.nx
         part = self.qp_partition(si)
         if part is None:
             return self._evaluate_general(d, out.S[0], out.W[0])
@@ -609,8 +606,9 @@ class ActiveSetProblem:
         regular = full & np.all(cb != 0.0, axis=1)
         xf = _mv(Q1, _tri_solve(R1, b, transpose=True))
         nn1 = N1.shape[2]
-        Hff = H[:, free][:, :, free]
         if nn1:
+            assert H is not None  # (an LP comes here at a vertex only: nn1 = 0)
+            Hff = H[:, free][:, :, free]
             Hr = _mtm(N1, np.matmul(Hff, N1))
             Hr = 0.5 * (Hr + np.swapaxes(Hr, 1, 2))
             assert d.hmax is not None
@@ -632,16 +630,7 @@ class ActiveSetProblem:
         lam[:, [ne + pos[int(r)] for r in sg]] = lam_g[:, ne:]
         lam[:, [ne + pos[int(r)] for r in sb]] = z_b
         AS = np.concatenate([d.E, d.C[:, si, :]], axis=1)
-        ok = regular & (np.max(np.abs(_mtv(AS, lam) - grad), axis=1)
-                        / (1.0 + np.max(np.abs(grad), axis=1)) <= tol.KKT_RTOL)
-        norms = d.row_norms
-        ok &= _strong(d.gradient_scale(x), norms, si, lam[:, ne:])
-        rest_rows = np.ones(m, bool)
-        rest_rows[si] = False
-        _, _, violated = _feasible(d, norms, x, rest_rows)
-        ok &= (violated < 0) & np.all(np.isfinite(x), axis=1)
-        _fill(out, ok, x, lam, si, ne, m)
-        out.violated = violated
+        self._certify(d, AS, x, lam, grad, d.gradient_scale(x), si, regular, out)
         out.factors = (Q1, R1, N1, Hri)
         if not regular.all():
             rest = np.flatnonzero(~regular)
@@ -792,34 +781,22 @@ class ActiveSetProblem:
         out.negative = negative
         return out
 
-    def _vertex(self, d: LPData, si: np.ndarray, out: FaceSolutions) -> FaceSolutions | None:
-        """:meth:`evaluate` where ``[E; C_S]`` is square (a vertex, no tie): one batched
-        inverse (None if one of the matrices is exactly singular: the general path decides)."""
+    def _certify(self, d: LPData, AS, x, lam, grad, gscale, si, ok, out: FaceSolutions) -> None:
+        """The certificate of points ``x`` ((g, nx)) on ``S`` without ``W`` rows into ``out``:
+        stationarity ``[E; C_S]^T lam = grad`` (``AS``, ``lam`` (g, ne + |S|)), the multipliers
+        of ``S`` strong (``gscale``: :meth:`LPData.gradient_scale`), every other row feasible;
+        ``ok`` (g,) bool: the factorisation's own condition."""
         ne, m = self.ne, self.m
-        A = np.concatenate([d.E, d.C[:, si, :]], axis=1)
-        try:
-            Ainv = np.linalg.inv(A)
-        except np.linalg.LinAlgError:
-            return None
-        b = -np.concatenate([d.e, d.c[:, si]], axis=1)
-        x = _mv(Ainv, b)
-        lam = _mtv(Ainv, d.q)
-        cond = (np.max(np.sum(np.abs(A), axis=1), axis=1)
-                * np.max(np.sum(np.abs(Ainv), axis=1), axis=1))
-        ok = cond * RANK_RTOL < 1.0
-        qscale = 1.0 + np.max(np.abs(d.q), axis=1)
-        ok &= (np.max(np.abs(_mtv(A, lam) - d.q), axis=1) / qscale
-               <= tol.KKT_RTOL)
+        ok = ok & (np.max(np.abs(_mtv(AS, lam) - grad), axis=1)
+                   / (1.0 + np.max(np.abs(grad), axis=1)) <= tol.KKT_RTOL)
         norms = d.row_norms
-        ok &= _strong(np.max(np.abs(d.q), axis=1), norms, si, lam[:, ne:])
+        ok &= _strong(gscale, norms, si, lam[:, ne:])
         free = np.ones(m, bool)
         free[si] = False
         _, _, violated = _feasible(d, norms, x, free)
         ok &= (violated < 0) & np.all(np.isfinite(x), axis=1)
         _fill(out, ok, x, lam, si, ne, m)
         out.violated = violated
-        out.inverse = Ainv
-        return out
 
     # -- finding the row sets -----------------------------------------------------------------
     def refine(self, d: LPData, S: np.ndarray, W: np.ndarray,
@@ -1094,8 +1071,8 @@ class ActiveSetProblem:
         rhs2 = -np.concatenate([de_s.vector() + dE_s.times(x), dcx[:, si],
                                 dcx[:, wi]], axis=1)
         if r == nx and not res.tied.any():  # a vertex: A dx = db - dA x
-            if res.inverse is not None:
-                return np.matmul(res.inverse, rhs2), ok
+            if res.factors is not None and len(res.factors) == 4:  # (_pinned_solve)
+                return self._pinned_jacobian(dg, res.factors, si, rhs2, None), ok
             Asafe = np.where(ok[:, None, None], A, np.eye(nx)[None])
             return np.linalg.solve(Asafe, rhs2), ok
         Dx = np.zeros_like(x)
@@ -1139,6 +1116,35 @@ class ActiveSetProblem:
             dx = np.where(broken[:, None, :], np.nan, dx)
         return dx, ok
 
+    def _pinned_jacobian(self, dg: LPData, factors, si, rho_a, rho_h) -> np.ndarray:
+        """``dx`` (g, nx, q) of unique optima solved by :meth:`_pinned_solve` (its
+        ``factors``): ``[E; C_S] dx = rho_a`` (g, ne + |S|, q; the rows in the order of
+        ``si``) and, for a quadratic objective, the stationarity of the free variables on the
+        face's null space, ``N^T (H dx - rho_h)_f = 0`` (``rho_h`` (g, nx, q)); the bound rows
+        pin ``dx_P`` first."""
+        ne, nx = self.ne, self.nx
+        part = self.qp_partition(si)
+        assert part is not None
+        Q1, R1, N1, Hri = factors
+        sb, pinned, sg, free = part
+        pos = {int(r): k for k, r in enumerate(si)}
+        ib = np.array([ne + pos[int(r)] for r in sb], np.intp)
+        ig = np.concatenate([np.arange(ne), [ne + pos[int(r)] for r in sg]]).astype(np.intp)
+        cb = dg.C[:, sb, pinned]
+        dx = np.zeros((dg.n_cases, nx, rho_a.shape[2]))
+        dx[:, pinned, :] = rho_a[:, ib, :] / np.where(cb != 0.0, cb, 1.0)[:, :, None]
+        A = np.concatenate([dg.E, dg.C[:, sg, :]], axis=1)
+        rg = rho_a[:, ig, :] - np.matmul(A[:, :, pinned], dx[:, pinned, :])
+        dxf = np.matmul(Q1, _tri_solve(R1, rg, transpose=True))
+        if N1.shape[2]:
+            assert dg.H is not None
+            Hf = dg.H[:, free, :]
+            rH = (rho_h[:, free, :] - np.matmul(Hf[:, :, free], dxf)
+                  - np.matmul(Hf[:, :, pinned], dx[:, pinned, :]))
+            dxf = dxf + np.matmul(N1, np.matmul(Hri, _mtm(N1, rH)))
+        dx[:, free, :] = dxf
+        return dx
+
     def _group_jacobian_qp(self, dg: LPData, res: FaceSolutions, Sg, Wg, ok, norms, parts):
         """:meth:`_group_jacobian` of a quadratic objective.
 
@@ -1177,29 +1183,9 @@ class ActiveSetProblem:
             # face (no null space, every rho in its range)
             # (every certified case that is not tied has a regular reduced Hessian: the
             # null-space factors of the solve, A dx = rho_A, N1^T (H dx - rho_H) = 0)
-            part = self.qp_partition(si)
-            if res.factors is not None and len(res.factors) == 4 and part is not None:
-                # the rows of rho in the order of K: [E; C_S (si order)]; the bound rows pin
-                # dx_P, the rest as in _qp_unique
-                Q1, R1, N1, Hri = res.factors
-                sb, pinned, sg, free = part
-                pos = {int(r): k for k, r in enumerate(si)}
-                ib = np.array([ne + pos[int(r)] for r in sb], np.intp)
-                ig = np.concatenate([np.arange(ne), [ne + pos[int(r)] for r in sg]]).astype(
-                    np.intp)
-                cb = dg.C[:, sb, pinned]
-                dx = np.zeros((g, nx, q))
-                dx[:, pinned, :] = rho[:, ib, :] / np.where(cb != 0.0, cb, 1.0)[:, :, None]
-                A = np.concatenate([dg.E, dg.C[:, sg, :]], axis=1)
-                rg = rho[:, ig, :] - np.matmul(A[:, :, pinned], dx[:, pinned, :])
-                dxf = np.matmul(Q1, _tri_solve(R1, rg, transpose=True))
-                if N1.shape[2]:
-                    Hf = dg.H[:, free, :]
-                    rH = (rho[:, ns:ns + nx, :][:, free, :] - np.matmul(Hf[:, :, free], dxf)
-                          - np.matmul(Hf[:, :, pinned], dx[:, pinned, :]))
-                    dxf = dxf + np.matmul(N1, np.matmul(Hri, _mtm(N1, rH)))
-                dx[:, free, :] = dxf
-                return dx, ok
+            if res.factors is not None and len(res.factors) == 4:
+                return self._pinned_jacobian(dg, res.factors, si, rho[:, :ns],
+                                             rho[:, ns:ns + nx]), ok
             K, _ = self.qp_kkt(dg, si, wi)
             Ksafe = np.where(ok[:, None, None], K, np.eye(nz)[None])
             return np.linalg.solve(Ksafe, rho)[:, :nx, :], ok
@@ -1339,6 +1325,5 @@ def _fill(out: FaceSolutions, ok, x, lam, si, ne: int, m: int) -> None:
 def _rows(res: FaceSolutions, mask: np.ndarray) -> FaceSolutions:
     out = FaceSolutions(**{k: getattr(res, k)[mask] for k in (
         "x", "y", "z", "certified", "tied", "nonunique", "S", "W", "violated", "negative")})
-    out.inverse = None if res.inverse is None else res.inverse[mask]
     out.factors = None if res.factors is None else tuple(f[mask] for f in res.factors)
     return out
