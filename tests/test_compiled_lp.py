@@ -310,9 +310,8 @@ def central_difference(model, name, plan, key, h, options=None) -> np.ndarray:
     for sign in (1.0, -1.0):
         p = p0.copy()
         p[j] += sign * h
-        values = dict(zip(eq.p_names, p, strict=True))
-        res = invstat.solve(model, name, plan={k: v for k, v in values.items() if "." not in k},
-                            params={k: v for k, v in values.items() if "." in k},
+        plan_, pose, params = eq.split(p)
+        res = invstat.solve(model, name, plan=plan_, pose=pose, params=params,
                             options=options)
         out.append(res.x)
     return (out[0] - out[1]) / (2 * h)
