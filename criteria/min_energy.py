@@ -7,9 +7,7 @@ forces that balance the load); the two agree wherever no spring is compressed.
 
 from __future__ import annotations
 
-import casadi as ca
-
-from invstat import OptimisationCriterion
+from invstat import OptimisationCriterion, SeparableCost
 
 
 class MinEnergy(OptimisationCriterion):
@@ -18,5 +16,5 @@ class MinEnergy(OptimisationCriterion):
     name = "min_energy"
     description = "elastic energy sum F^2/(2c), tension only (= spring without compression)"
 
-    def objective(self, b):
-        return ca.sum1(b.F ** 2 / (2 * b.stiffness))
+    def separable(self, b):
+        return SeparableCost.power(1 / (2 * b.stiffness), 2)

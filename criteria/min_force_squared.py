@@ -6,9 +6,7 @@ On a hinge with free reactions ``F_i`` is proportional to the moment arm ``m_i``
 
 from __future__ import annotations
 
-import casadi as ca
-
-from invstat import OptimisationCriterion
+from invstat import OptimisationCriterion, SeparableCost
 
 
 class MinForceSquared(OptimisationCriterion):
@@ -17,5 +15,5 @@ class MinForceSquared(OptimisationCriterion):
     name = "min_force_squared"
     description = "sum of squared muscle forces (quadratic programme)"
 
-    def objective(self, b):
-        return ca.sumsqr(b.F)
+    def separable(self, b):
+        return SeparableCost.power(1.0, 2)

@@ -7,9 +7,7 @@ for ``F >= 0`` but not conic in this form, so it goes to Ipopt. On a hinge with 
 
 from __future__ import annotations
 
-import casadi as ca
-
-from invstat import OptimisationCriterion
+from invstat import OptimisationCriterion, SeparableCost
 
 
 class MinStressCubed(OptimisationCriterion):
@@ -18,5 +16,5 @@ class MinStressCubed(OptimisationCriterion):
     name = "min_stress_cubed"
     description = "sum of cubed muscle stresses (F/PCSA)^3, Crowninshield & Brand 1981 (Ipopt)"
 
-    def objective(self, b):
-        return ca.sum1((b.F / b.pcsa) ** 3)
+    def separable(self, b):
+        return SeparableCost.power(1 / b.pcsa ** 3, 3)

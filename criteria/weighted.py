@@ -66,3 +66,13 @@ class Weighted(OptimisationCriterion):
 
     def objective(self, b):
         return sum(w * c.objective(b) for c, w in self._term_instances())
+
+    def separable(self, b):
+        """The weighted sum of the terms' separable costs (None unless every term has one)."""
+        costs = [(c.separable(b), w) for c, w in self._term_instances() if w > 0]
+        if not costs or any(cost is None for cost, _ in costs):
+            return None
+        total = costs[0][0].scaled(costs[0][1])
+        for cost, w in costs[1:]:
+            total = total + cost.scaled(w)
+        return total

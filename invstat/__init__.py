@@ -50,6 +50,7 @@ from invstat.problem.registry import (
     register_criterion,
 )
 from invstat.problem.results import result_from_forces
+from invstat.problem.separable import SeparableCost
 from invstat.result import STATUSES, Result, TieBreak, force_limit_warnings
 from invstat.statics.equilibrium import Equilibrium, equilibrium
 from invstat.statics.plan import PLAN_KEYS, PLAN_UNITS, supported_plan_keys, validate_plan
@@ -107,6 +108,7 @@ __all__ = [
     "Predicate",
     "Result",
     "Sensitivity",
+    "SeparableCost",
     "SolverError",
     "StrOptions",
     "TieBreak",

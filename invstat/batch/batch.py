@@ -47,7 +47,7 @@ from invstat.statics.plan import supported_plan_keys
 __all__ = ["COMPILED_CHUNK", "CONDYLAR_FIELDS", "JIT_MIN_CASES", "LOOP_CHUNK",
            "BatchDiagnostics", "CaseSet", "iter_batches", "jacobian_batch", "solve_batch"]
 
-#: Cases per chunk for compiled (closed-form) criteria.
+#: Cases per chunk for compiled criteria (closed forms, the dual Newton solver).
 COMPILED_CHUNK = 100_000
 #: Cases per chunk for criteria solved case by case.
 LOOP_CHUNK = 200
@@ -116,7 +116,7 @@ def iter_batches(model: str | Path | Model, criterion: str | Criterion = "spring
     cp = compile_problem(crit, eq)
     if wrt_t:
         check_differentiable(cp)
-    closed = cp.kind == "closed_form"
+    closed = cp.compiled_kernels
     size = positive_int(chunk_size, "chunk_size") or (COMPILED_CHUNK if closed else LOOP_CHUNK)
     threads = positive_int(threads, "threads")
     if chunks is None:

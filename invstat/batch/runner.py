@@ -8,6 +8,8 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+
 from invstat.derivatives.dispatch import batch_jacobians, derivative_kind
 from invstat.problem.cases import CaseChunk
 from invstat.problem.compiled import CompiledProblem
@@ -46,8 +48,12 @@ def solve_chunk(cp: CompiledProblem, chunk: CaseChunk, wrt: tuple[str, ...], jit
         out["reactions"] = res.reactions
     if wrt:
         J = res.jacobian
+        idx = [cp.eq.index(w) for w in wrt]
         if J is None:
-            idx = [cp.eq.index(w) for w in wrt]
             J = batch_jacobians(cp, chunk, res, idx)
+        elif res.jacobian_pending is not None and res.jacobian_pending.any():
+            # cases the compiled solver left to the reference path: its derivatives
+            rows = np.flatnonzero(res.jacobian_pending)
+            J[rows] = batch_jacobians(cp, chunk.subset(rows), res.rows(rows), idx)
         out["jacobian"] = J
     return out

@@ -43,6 +43,7 @@ from invstat.problem.registry import (
     register_criterion,
 )
 from invstat.problem.results import result_from_forces
+from invstat.problem.separable import SeparableCost
 
 __all__ = [
     "BACKENDS",
@@ -63,6 +64,7 @@ __all__ = [
     "IpoptBackend",
     "OptimisationCriterion",
     "Option",
+    "SeparableCost",
     "Solution",
     "available_criteria",
     "classify_objective",

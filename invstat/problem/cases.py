@@ -97,7 +97,11 @@ class CaseResults:
         (:attr:`invstat.Result.tie_break` is not None).
     fallback : int
         Cases re-solved one at a time (the reference path) because the fast path was not
-        plainly optimal.
+        plainly optimal (or, for the compiled dual Newton solver, not certified).
+    jacobian_pending : (c,) bool or None
+        Rows of ``jacobian`` the compiled call left to the reference derivatives (the cases
+        it re-solved with the reference backend); None when every row is computed or no
+        ``jacobian`` is given.
     """
 
     forces: np.ndarray
@@ -114,10 +118,25 @@ class CaseResults:
     reactions: np.ndarray | None = None
     tie_break: np.ndarray | None = None
     fallback: int = 0
+    jacobian_pending: np.ndarray | None = None
 
     @property
     def n_cases(self) -> int:
         return int(self.forces.shape[0])
+
+    def rows(self, rows) -> CaseResults:
+        """The results of the cases ``rows`` (indices or a mask) only (copies)."""
+        def pick(a):
+            return None if a is None else np.asarray(a)[rows].copy()
+        idx = np.arange(self.n_cases)[rows]
+        msg = None if self.message is None else [self.message[i] for i in idx]
+        return CaseResults(forces=self.forces[rows].copy(), status=pick(self.status),
+                           residual=pick(self.residual), nit=self.nit[rows].copy(),
+                           nonunique=self.nonunique[rows].copy(), message=msg,
+                           method=self.method, variables=pick(self.variables),
+                           multipliers=pick(self.multipliers), jacobian=pick(self.jacobian),
+                           reactions=pick(self.reactions), tie_break=pick(self.tie_break),
+                           jacobian_pending=pick(self.jacobian_pending))
 
     def status_words(self) -> np.ndarray | None:
         """(c,) object array of status words (None without status)."""
@@ -130,6 +149,8 @@ class CaseResults:
             return
         rows = np.fromiter(rejected, np.intp, len(rejected))
         self.forces[rows] = np.nan
+        if self.jacobian_pending is not None:
+            self.jacobian_pending[rows] = False
         for arr in (self.residual, self.jacobian, self.variables, self.multipliers,
                     self.reactions):
             if arr is not None:

@@ -117,6 +117,10 @@ class CompiledClosedForm(CompiledProblem):
         self._kernels: OrderedDict[tuple, ClosedFormKernel] = OrderedDict()
         self._kernel_lock = threading.Lock()
 
+    @property
+    def compiled_kernels(self) -> bool:
+        return True
+
     def solve(self, p) -> Result:
         return self.criterion.solve(self.eq, np.asarray(p, float))
 

@@ -67,6 +67,12 @@ class CompiledProblem:
         """The criterion's registered name."""
         return self.criterion.name
 
+    @property
+    def compiled_kernels(self) -> bool:
+        """True when :meth:`solve_many` runs one compiled, mapped CasADi function (worth JIT
+        and large chunks): closed forms, and the compiled solvers of optimisation criteria."""
+        return False
+
     # -- the two verbs ---------------------------------------------------------------------
     def solve(self, p) -> Result:
         """The :class:`~invstat.Result` at one parameter vector ``p`` ((n_p,) float).

@@ -28,8 +28,16 @@ re-solved cold), the same polish, uniqueness test
 force-range LPs for the ``nonunique`` flag), one mapped residual call. Any case whose fast path
 is not plainly ``optimal`` (infeasible, iteration limit, residual above tolerance, a failed
 tie-break stage) is re-solved with :meth:`solve`, so its status, message and forces are the
-one-at-a-time ones (the reference path; ``CaseResults.fallback`` counts them). A compiled,
-certified solver plugs in as another backend: its uncertified cases take the same fallback.
+one-at-a-time ones (the reference path; ``CaseResults.fallback`` counts them).
+
+**The compiled, certified solver.** With ``backend="auto"``, a criterion with separable muscle
+costs (:meth:`invstat.Criterion.separable`) and the reactions eliminated is solved by the
+dual Newton solver (:mod:`invstat.problem.backends.dual_newton`): one JIT-compiled, mapped
+CasADi function gives the forces, multipliers, certificate and (with ``wrt``) Jacobians of
+every case; :meth:`solve` evaluates the same algorithm for its one case. A case it certifies
+is the answer (solver ``"dual_newton"``); any other case is solved by the reference backend
+exactly as above (:meth:`solve` and the batch alike; ``CaseResults.fallback`` counts them).
+``backend="clarabel"`` or ``"ipopt"`` force the reference backend.
 """
 
 from __future__ import annotations
@@ -47,8 +55,10 @@ from invstat import tolerances as tol
 from invstat.errors import InvstatError, InvstatWarning
 from invstat.problem.backends import (
     IPOPT_WARM_START,
+    DualNewton,
     IpoptProblem,
     Solution,
+    dual_newton_not_applicable,
     get_backend,
     select_backend,
 )
@@ -97,6 +107,11 @@ class CompiledOptimisation(CompiledProblem):
     functions : KKTFunctions
     tie_break_enabled : bool
         ``tie_break="min_norm"`` and a conic problem.
+    dual_newton : DualNewton or None
+        The compiled, certified solver (``backend="auto"``, separable costs, reactions
+        eliminated); None otherwise.
+    dual_newton_reason : str
+        Why it is None (empty when it is not).
     """
 
     kind = "optimisation"
@@ -113,6 +128,19 @@ class CompiledOptimisation(CompiledProblem):
         self._tie: TieBreakStage | None = None
         self._warm: IpoptProblem | None = None
         self._residual: ca.Function | None = None
+        self.dual_newton: DualNewton | None = None
+        self.dual_newton_reason = ("backend forced by the option backend"
+                                   if criterion.params.get("backend", "auto") != "auto"
+                                   else (dual_newton_not_applicable(form)
+                                         or ("" if eq.k else "no equilibrium rows to solve")))
+        if not self.dual_newton_reason:
+            self.dual_newton = DualNewton(form, eq, int(criterion.params.get("newton_steps",
+                                                                             12)))
+
+    @property
+    def compiled_kernels(self) -> bool:
+        """True when batches run a compiled (JIT-able, mapped) solver: the dual Newton one."""
+        return self.dual_newton is not None
 
     # -- pieces ----------------------------------------------------------------------------
     @property
@@ -147,9 +175,35 @@ class CompiledOptimisation(CompiledProblem):
         return replace(res, solve_time=time.perf_counter() - t0)
 
     def _solve(self, p: np.ndarray) -> Result:
+        if self.dual_newton is not None:
+            t0 = time.perf_counter()
+            out = self.dual_newton.solve_all(p)
+            if out["certified"]:
+                sol = self.dual_newton_solution(out, time.perf_counter() - t0)
+                return self.result_from_solution(p, sol)
+            res = self.reference_solve(p)
+            return replace(res, info={**res.info, "dual_newton": (
+                f"not certified (KKT residual {float(out['kkt']):.1e}, equilibrium residual "
+                f"{float(out['residual']):.1e}, or a degenerate or near-changing active set); "
+                f"solved by the reference backend {self.backend}")})
+        return self.reference_solve(p)
+
+    def reference_solve(self, p: np.ndarray) -> Result:
+        """The reference backend's answer at ``p`` (Clarabel or Ipopt, polished, tie-broken):
+        what :meth:`solve` returns for a case the compiled solver does not certify."""
         with self._lock:
             sol = self.backend_problem.solve(p)
         return self.result_from_solution(p, sol)
+
+    def dual_newton_solution(self, out: dict, seconds: float) -> Solution:
+        """The :class:`~invstat.problem.backends.Solution` of one certified case of the dual
+        Newton solver (``out``: one row of its outputs)."""
+        assert self.dual_newton is not None
+        return Solution(x=np.asarray(out["forces"], float), status="optimal",
+                        native_status="certified", fun=float(out["fun"]),
+                        nit=self.dual_newton.steps, solve_time=seconds,
+                        kkt_residual=float(out["kkt"]), solver="dual_newton",
+                        multipliers=np.asarray(out["multipliers"], float))
 
     def polish(self, p, x) -> Polished | None:
         """The verified KKT point of the active set of ``x`` (:func:`invstat.problem.kkt.
@@ -208,7 +262,9 @@ class CompiledOptimisation(CompiledProblem):
                 status = "optimal"
         nonunique = False
         tie = None
-        if self.tie_break_enabled and self.may_be_nonunique(p, x, y):
+        # a certified dual Newton optimum is unique (strictly convex costs)
+        if (self.tie_break_enabled and sol.solver != "dual_newton"
+                and self.may_be_nonunique(p, x, y)):
             with self._lock:
                 s2, lo, hi = self.tie_break_stage.solve(p, x, fun1)
             if st.has_solution(s2.status):
@@ -308,12 +364,20 @@ class CompiledOptimisation(CompiledProblem):
                           variables=np.full((c, form.nx), np.nan),
                           multipliers=np.full((c, form.n_multipliers), np.nan),
                           tie_break=np.zeros(c, bool))
+        if self.dual_newton is not None:
+            out.method = "jit_dual_newton" if jit else "dual_newton"
+            if wrt:
+                out.jacobian = np.full((c, n, len(wrt)), np.nan)
+                out.jacobian_pending = np.zeros(c, bool)
         if keep.size:
             with self._lock:  # one solver state per compiled problem (Dask workers: threads)
-                part = self._solve_kept(chunk.subset(keep))
+                part = (self._solve_kept(chunk.subset(keep)) if self.dual_newton is None else
+                        self._solve_compiled(chunk.subset(keep), tuple(wrt), jit, threads))
             for name in ("forces", "status", "residual", "nit", "nonunique", "variables",
-                         "multipliers", "tie_break"):
-                getattr(out, name)[keep] = getattr(part, name)
+                         "multipliers", "tie_break", "jacobian", "jacobian_pending"):
+                if getattr(part, name) is not None and getattr(out, name) is not None:
+                    getattr(out, name)[keep] = getattr(part, name)
+            out.method = part.method
             assert out.message is not None and part.message is not None
             for j, i in enumerate(keep):
                 out.message[i] = part.message[j]
@@ -391,3 +455,59 @@ class CompiledOptimisation(CompiledProblem):
             args = [P, F.T, X[:, self.form.reaction_index].T]
         return np.asarray(fn.map(c)(*args) if c > 1 else fn(*[a[:, 0] for a in args]),
                           float).ravel()
+
+    def _solve_compiled(self, chunk: CaseChunk, wrt: tuple[str, ...], jit: bool,
+                        threads: int) -> CaseResults:
+        """The dual Newton kernel for every case of ``chunk`` (screened), the reference path
+        (:meth:`solve`) for the cases it does not certify."""
+        assert self.dual_newton is not None
+        form, c = self.form, chunk.n_cases
+        kern = self.dual_newton.kernel(chunk.names, chunk.base, wrt, jit)
+        res = kern(chunk.X, threads)
+        ok = res["certified"]
+        F = reported_forces(form, res["forces"])
+        X = res["forces"].copy()
+        Y = res["multipliers"].copy()
+        residual = res["residual"].copy()
+        nit = np.full(c, self.dual_newton.steps, np.int32)
+        codes = np.full(c, st.codes(["optimal"])[0], np.int8)
+        message = [st.message("optimal", objective_class=form.objective_class,
+                              solver="dual_newton")] * c
+        nonunique = np.zeros(c, bool)
+        tie = np.zeros(c, bool)
+        J = res.get("jacobian")
+        pending = np.zeros(c, bool) if wrt else None
+        fallback = np.flatnonzero(~ok)
+        P = chunk.P if fallback.size else None
+        for i in fallback:
+            assert P is not None
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", InvstatWarning)
+                try:
+                    r = self.solve(P[:, i].copy())
+                except InvstatError as exc:
+                    F[i] = X[i] = Y[i] = np.nan
+                    residual[i] = np.nan
+                    nit[i] = 0
+                    codes[i] = st.codes([st.status_of_error(exc)])[0]
+                    message[i] = st.error_message(exc)
+                    if J is not None:
+                        J[i] = np.nan
+                    continue
+            F[i] = r.x
+            residual[i] = r.residual
+            codes[i] = st.codes([r.status])[0]
+            nit[i] = r.nit
+            message[i] = r.message
+            nonunique[i] = r.nonunique
+            X[i] = r.decision_vector if r.variables else np.nan
+            Y[i] = (form.stack_multipliers(r.multipliers) if r.multipliers else np.nan)
+            tie[i] = r.tie_break is not None
+            if J is not None and pending is not None:
+                J[i] = np.nan
+                pending[i] = True  # the reference derivatives of this solution decide
+        return CaseResults(forces=F, status=codes, residual=residual, nit=nit,
+                           nonunique=nonunique, message=message,
+                           method="jit_dual_newton" if kern.jit else "dual_newton",
+                           variables=X, multipliers=Y, tie_break=tie, jacobian=J,
+                           jacobian_pending=pending, fallback=int(fallback.size))

@@ -185,6 +185,26 @@ class Criterion:
         """
         return None
 
+    def separable(self, b):
+        """The objective as separable muscle costs (an :class:`invstat.SeparableCost`), or None.
+
+        A hook: a criterion whose objective is ``sum_i phi_i(F_i)``, each ``phi_i`` a sum of
+        power terms ``c_ij F_i^e_j`` (``e_j >= 1``, one ``e_j > 1``; coefficients SX of
+        ``b.p``) returns it, and gets the compiled, certified dual Newton solver for free
+        wherever the reactions are eliminated (``docs/criteria.md``); an
+        :class:`invstat.OptimisationCriterion` that returns one needs no ``objective``.
+
+        Parameters
+        ----------
+        b : invstat.Builder
+            The problem being built (``b.pcsa``, ``b.fmax``, ``b.stiffness``, ``b.p``).
+
+        Returns
+        -------
+        invstat.SeparableCost or None
+        """
+        return None
+
     def jacobian(self, eq, p: np.ndarray, result, wrt) -> np.ndarray | None:
         """Criterion-specific derivatives ``dF/dp`` of a solution, or None (the default).
 

@@ -22,10 +22,15 @@ friction : float or {support: mu}, default {}
     support's segment): the fossa and eminence push the condyle down, so ``R_n = n . R >= 0``
     and ``R_t`` is the rest of ``R``. A number applies to every support.
 backend : "auto", "clarabel", "ipopt", default "auto"
-    "auto": Clarabel when the problem is conic (linear or quadratic objective), else Ipopt.
+    "auto": the compiled dual Newton solver for separable smooth criteria with the reactions
+    eliminated (:mod:`invstat.problem.backends.dual_newton`; a case it cannot certify is
+    re-solved by the reference backend), else Clarabel when the problem is conic (linear or
+    quadratic objective), else Ipopt. "clarabel" or "ipopt" force that reference backend.
 tie_break : "min_norm", "none", default "min_norm"
     Where the optimum is not unique in ``F``, return the minimum-norm ``F`` among the optimal
     ones (a second-stage solve) and flag the result ``nonunique``.
+newton_steps : int, default 12
+    Dual Newton steps of the compiled solver (separable criteria, backend "auto").
 
 Reactions are eliminated (``G F = h``, see :mod:`invstat.statics`) unless a constraint or the
 objective needs them (unilateral supports, friction, ``needs_reactions = True``); then ``x``
@@ -78,6 +83,10 @@ COMMON_OPTIONS: tuple[Option, ...] = (
            doc="solver backend (auto: Clarabel if conic)"),
     Option("tie_break", "min_norm", StrOptions("min_norm", "none"),
            doc="choice among non-unique optima: minimum |F| (second stage)"),
+    # -- the compiled dual Newton solver of separable smooth criteria ---------------------
+    Option("newton_steps", 12, Interval(int, 1, 200),
+           doc="dual Newton steps of the compiled solver of separable criteria (backend auto; "
+               "an uncertified case falls back to the reference backend)"),
 )
 
 
@@ -136,6 +145,9 @@ class Formulation:
     variable_names : tuple of str
     objective_class : {"linear", "quadratic", "smooth"}
         Found from the Hessian: zero, constant in ``x``, or neither.
+    separable : SeparableCost or None
+        The criterion's separable muscle costs (:meth:`invstat.Criterion.separable`), whose
+        sum is ``objective``; None for other objectives.
     """
 
     criterion: str
@@ -148,6 +160,7 @@ class Formulation:
     x0: Any
     variable_names: tuple[str, ...]
     objective_class: str = field(default="")
+    separable: Any = None
 
     def __post_init__(self):
         if not self.objective_class:
@@ -211,7 +224,8 @@ class Formulation:
         """The same problem with extra blocks (and optionally another objective / ``p``)."""
         obj = self.objective if objective is None else objective
         return replace(self, blocks=self.blocks + tuple(blocks), objective=obj,
-                       p=self.p if p is None else p, objective_class="")
+                       p=self.p if p is None else p, objective_class="",
+                       separable=self.separable if objective is None else None)
 
     # -- constraint blocks by name ---------------------------------------------------------
     @property
@@ -386,7 +400,7 @@ class Builder:
                                               else expr), group, tuple(labels)))
 
     # -- freeze ------------------------------------------------------------------------------
-    def formulation(self, criterion: str, objective) -> Formulation:
+    def formulation(self, criterion: str, objective, separable=None) -> Formulation:
         n = self.eq.n_muscles
         parts = [self.F] + ([self.r] if self.r is not None else []) + self._extra
         x = ca.vertcat(*parts)
@@ -400,7 +414,7 @@ class Builder:
         return Formulation(criterion=criterion, x=x, p=self.p, objective=objective,
                            blocks=tuple(self.blocks), force_index=np.arange(n),
                            reaction_index=np.arange(n, n + m) if self.r is not None else None,
-                           x0=x0, variable_names=tuple(names))
+                           x0=x0, variable_names=tuple(names), separable=separable)
 
 
 def _check_objective(criterion: str, f, x, p):

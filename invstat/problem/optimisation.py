@@ -53,8 +53,15 @@ class OptimisationCriterion(Criterion):
 
     # -- what subclasses write -----------------------------------------------------------
     def objective(self, b: Builder):
-        """The objective, an SX scalar in ``b.F`` (``b.r``, added variables) and ``b.p``."""
-        raise NotImplementedError
+        """The objective, an SX scalar in ``b.F`` (``b.r``, added variables) and ``b.p``.
+
+        Default: the sum of the separable muscle costs of :meth:`separable`.
+        """
+        cost = self.separable(b)
+        if cost is None:
+            raise NotImplementedError(f"criterion {self.name!r} defines neither objective() "
+                                      "nor separable()")
+        return ca.sum1(cost.costs(b.F))
 
     def uses_reactions(self) -> bool:
         """Whether the objective needs the reactions as variables (default: the class flag)."""
@@ -124,7 +131,7 @@ class OptimisationCriterion(Criterion):
                                   ca.dot(Rm @ ca.DM(t2), R))
                 b.add("soc", cone, "friction", (name,))
         f = self.objective(b)
-        return b.formulation(self.name, f)
+        return b.formulation(self.name, f, separable=self.separable(b))
 
     # -- solving -------------------------------------------------------------------------
     def backend_for(self, form: Formulation):

@@ -360,7 +360,7 @@ def run(args) -> int:
         eq.index(k)  # unknown names: the one message that lists what exists
     base = dict(zip(eq.p_names, eq.parameter_vector(plan, params), strict=True))
     grid.check(base)
-    closed = compile_problem(crit, eq).kind == "closed_form"
+    closed = compile_problem(crit, eq).compiled_kernels
     size = args.chunk_size or (COMPILED_CHUNK if closed else LOOP_CHUNK)
     muscles = tuple(model.muscles)
     counts: dict[str, int] = {}

@@ -6,6 +6,10 @@
 ``ipopt`` (:mod:`.ipopt`)
     Any smooth objective, through ``casadi.nlpsol``.
 
+Both are the reference backends. The compiled, certified dual Newton solver of separable
+smooth criteria (:mod:`.dual_newton`) is not a registered backend: the compiled problem runs it
+first (``backend="auto"``) and re-solves the cases it does not certify with the reference one.
+
 Each backend declares its capabilities (objective classes and constraint kinds) and
 :meth:`Backend.check` raises :class:`~invstat.errors.OptionError` naming the fix before any
 solve. Native statuses map to the one vocabulary of :mod:`invstat.status`; multipliers come
@@ -18,6 +22,8 @@ from __future__ import annotations
 from invstat.errors import OptionError
 from invstat.problem.backends.base import REGISTRY, Backend, Solution, ordered_blocks
 from invstat.problem.backends.clarabel import CLARABEL_SETTINGS, ClarabelBackend, ClarabelProblem
+from invstat.problem.backends.dual_newton import DualNewton, DualNewtonKernel
+from invstat.problem.backends.dual_newton import not_applicable as dual_newton_not_applicable
 from invstat.problem.backends.ipopt import (
     IPOPT_OPTIONS,
     IPOPT_WARM_START,
@@ -37,9 +43,12 @@ __all__ = [
     "Backend",
     "ClarabelBackend",
     "ClarabelProblem",
+    "DualNewton",
+    "DualNewtonKernel",
     "IpoptBackend",
     "IpoptProblem",
     "Solution",
+    "dual_newton_not_applicable",
     "get_backend",
     "nlp_constraint_rows",
     "ordered_blocks",
