@@ -29,11 +29,18 @@ class BatchDiagnostics:
     method : str
         ``"jit"`` (compiled closed form), ``"casadi_vm"`` (closed form, CasADi virtual
         machine), ``"batch_clarabel"``, ``"batch_ipopt"`` (compiled optimisation problem) or
-        ``"loop"`` (the criterion's own solve, case by case).
+        ``"loop"`` (the criterion's own solve, case by case), ``"jit_dual_newton"`` or
+        ``"dual_newton"`` (the compiled, certified solver of separable criteria, JIT or
+        CasADi's virtual machine).
+    fallback : int
+        Cases the fast path did not settle (for the dual Newton solver: not certified) and
+        that were re-solved one at a time by the reference path (their rows equal
+        :func:`invstat.solve`'s).
     """
 
     table: Any
     method: str
+    fallback: int = 0
 
     @property
     def status(self):
@@ -56,7 +63,9 @@ def collect(gen, muscles, wrt, want_diag):
     F_parts, J_parts, idx_parts, diag_parts, R_parts = [], [], [], [], []
     method = ""
     n_rejected, first = 0, None
+    n_fallback = 0
     for idx, out in gen:
+        n_fallback += int(out.get("fallback") or 0)
         rejected = out.get("rejected") or {}
         if rejected and first is None:
             i = min(rejected)
@@ -98,7 +107,7 @@ def collect(gen, muscles, wrt, want_diag):
         table = (pd.concat(diag_parts, ignore_index=True) if diag_parts else
                  pd.DataFrame(columns=["status", "residual", "nit", "nonunique", "message"]))
         table.index = index
-        diag = BatchDiagnostics(table=table, method=method)
+        diag = BatchDiagnostics(table=table, method=method, fallback=n_fallback)
     if R_parts and all(r is not None for r in R_parts):
         forces.attrs["reactions"] = np.concatenate(R_parts)  # read by the condylar frame
     return forces, jac, diag
