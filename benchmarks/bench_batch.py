@@ -26,6 +26,13 @@ sweep-1M          ``invstat sweep`` of 1,002,501 cases to Parquet (wall time and
 <name>+jacobian   ``jacobian_batch`` of an optimisation criterion (3 parameters: dtr,
                   pitch_left, the bite magnitude) on a dtr x drot grid; baseline:
                   ``invstat.sensitivity`` case by case.
+smooth:<name>     (compiled smooth criteria) ``solve_batch`` of a separable smooth criterion by
+                  the compiled dual Newton solver (JIT, mapped); baseline: the same batch with
+                  the reference backend forced (``backend="clarabel"`` or ``"ipopt"``: the
+                  batch before the compiled solver). The cvxpy rows of the same criteria above
+                  compare the compiled batch with a cvxpy loop.
+smooth:<name>+jac the compiled batch Jacobians (3 parameters); baseline: ``jacobian_batch``
+                  with the reference backend forced.
 study             ``run_bsso(n_random=5)`` (81 + 10 cases: Table 3 and superposition) under all
                   8 criteria, plus the spring Jacobian (8 plan keys) of every case; baseline:
                   the same 91 x 8 cases solved one at a time with ``invstat.solve`` (no
@@ -154,32 +161,39 @@ def m_sweep_1m(_n):
     return {"cases": 2001 * 501, "seconds": dt, "file_mb": size / 2**20}
 
 
-def m_criterion(n, name, options=None):
+def m_criterion(n, name, options=None, jit=None):
     import invstat
 
     model = invstat.load_model("default")
     X = _grid(n)
-    kw = {"options": options or None}
+    kw = {"options": options or None, "jit": jit}
+    t0 = time.perf_counter()
     invstat.solve_batch(model, name, X[:2], keys=["dtr", "drot"], **kw)  # build once
+    compile_s = time.perf_counter() - t0
     t0 = time.perf_counter()
     _, d = invstat.solve_batch(model, name, X, keys=["dtr", "drot"], diagnostics=True, **kw)
     dt = time.perf_counter() - t0
-    return {"cases": len(X), "seconds": dt, "method": d.method,
-            "optimal": int((d.table["status"] == "optimal").sum())}
+    out = {"cases": len(X), "seconds": dt, "method": d.method,
+           "optimal": int((d.table["status"] == "optimal").sum())}
+    if jit:
+        out["build_s"] = compile_s
+        out["fallback"] = int(getattr(d, "fallback", 0))
+    return out
 
 
 JACOBIAN_WRT = ["dtr", "pitch_left", "loads.bite_right_first_molar.magnitude"]
 
 
-def m_opt_jacobian(n, name):
+def m_opt_jacobian(n, name, options=None, jit=None):
     """``jacobian_batch`` of an optimisation criterion (3 parameters) on a dtr x drot grid."""
     import invstat
 
     model = invstat.load_model("default")
     X = _grid(n)
-    invstat.jacobian_batch(model, name, X[:2], keys=["dtr", "drot"], wrt=JACOBIAN_WRT)
+    kw = {"options": options or None, "jit": jit}
+    invstat.jacobian_batch(model, name, X[:2], keys=["dtr", "drot"], wrt=JACOBIAN_WRT, **kw)
     t0 = time.perf_counter()
-    invstat.jacobian_batch(model, name, X, keys=["dtr", "drot"], wrt=JACOBIAN_WRT)
+    invstat.jacobian_batch(model, name, X, keys=["dtr", "drot"], wrt=JACOBIAN_WRT, **kw)
     return {"cases": len(X), "seconds": time.perf_counter() - t0}
 
 
@@ -302,6 +316,37 @@ MEASURES = {"spring": m_spring, "spring_naive": m_spring_naive, "sweep_1m": m_sw
             "sensitivity_loop": m_sensitivity_loop}
 
 
+# -- compiled smooth criteria (the dual Newton solver) -------------------------------------------
+#: Separable smooth criteria: (label, name, options, reference backend).
+SMOOTH = [("min_force_squared", "min_force_squared", {}, "clarabel"),
+          ("polynomial(p=2)", "polynomial", {"p": 2}, "clarabel"),
+          ("min_energy", "min_energy", {}, "clarabel"),
+          ("min_stress_cubed", "min_stress_cubed", {}, "ipopt"),
+          ("polynomial(p=3)", "polynomial", {"p": 3}, "ipopt"),
+          ("polynomial(p=2.5)", "polynomial", {"p": 2.5}, "ipopt"),
+          ("min_stress_cubed+ub", "min_stress_cubed", {"upper_bounds": True}, "ipopt")]
+
+
+def smooth_rows(q: bool) -> list:
+    """Rows ``smooth:<label>`` (compiled vs the reference backend) and ``smooth:<label>+jac``."""
+    rows = []
+    for label, name, opts, ref in SMOOTH:
+        slow = ref == "ipopt"
+        rows.append((f"smooth:{label}",
+                     {"measure": "criterion", "n": 20_000 if q else 200_000, "name": name,
+                      "options": opts, "jit": True},
+                     {"measure": "criterion", "n": (60 if slow else 200) if q
+                      else (400 if slow else 2000), "name": name,
+                      "options": {**opts, "backend": ref}}))
+    for label, name, opts, ref in SMOOTH[:1] + SMOOTH[3:4]:
+        rows.append((f"smooth:{label}+jac",
+                     {"measure": "opt_jacobian", "n": 20_000 if q else 100_000, "name": name,
+                      "options": opts, "jit": True},
+                     {"measure": "opt_jacobian", "n": 60 if q else 300, "name": name,
+                      "options": {**opts, "backend": ref}}))
+    return rows
+
+
 # -- the driver -----------------------------------------------------------------------------------
 def _child(spec: dict) -> dict:
     """Run one measurement in a fresh interpreter; add its peak RSS (MiB)."""
@@ -376,6 +421,7 @@ def main(argv=None) -> int:
                           {"measure": "opt_jacobian", "n": 60 if q else 400, "name": name},
                           {"measure": "sensitivity_loop", "n": 10 if q else 60,
                            "name": name}))
+    rows_spec += smooth_rows(q)
     rows_spec.append(("study", {"measure": "study", "_n": 0},
                       {"measure": "study_naive", "_n": 0}))
     if args.only:
@@ -410,6 +456,8 @@ def main(argv=None) -> int:
         if "compile_s" in b:
             note.append(f"compile {b['compile_s']:.2f} s; DataFrame path "
                         f"{b['dataframe_cases_per_s']:,.0f}/s")
+        if "build_s" in b:
+            note.append(f"build+JIT {b['build_s']:.1f} s; {b['fallback']} fell back")
         if "method" in b:
             note.append(b["method"])
         if "file_mb" in b:

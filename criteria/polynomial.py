@@ -2,8 +2,8 @@
 
 ``Fmax_i = max_stress_i * pcsa_i`` and ``F_i / Fmax_i`` is the activation. ``p = 1`` is a
 linear programme (Clarabel); any ``p > 1`` is a separable smooth cost, solved by the compiled
-dual Newton solver (reference backends: Clarabel for ``p = 2``, Ipopt otherwise). On a hinge with free reactions ``F_i`` is proportional to
-``Fmax_i^(p/(p-1)) m_i^(1/(p-1))``.
+dual Newton solver (reference backends: Clarabel for ``p = 2``, Ipopt otherwise). On a hinge
+with free reactions ``F_i`` is proportional to ``Fmax_i^(p/(p-1)) m_i^(1/(p-1))``.
 """
 
 from __future__ import annotations

@@ -64,8 +64,8 @@ def reference_backend(cp) -> str:
 
 def kkt_residual(cp, p, res) -> float:
     """One KKT residual of an answer (forces and multipliers), for the compiled and the
-    reference answers alike: max of the relative stationarity, equilibrium rows, bound
-    violation, multiplier signs and complementarity."""
+    reference answers alike: max of the stationarity (each row relative to its own terms),
+    equilibrium rows, bound violation, multiplier signs and complementarity."""
     form, fns = cp.form, cp.functions
     x = np.asarray(res.decision_vector, float)
     y = form.stack_multipliers(res.multipliers)
@@ -77,11 +77,18 @@ def kkt_residual(cp, p, res) -> float:
     Je, Jc = Je.reshape(e.size, -1), Jc.reshape(cvals.size, -1)
     gscale = 1.0 + float(np.max(np.abs(g)))
     xscale = max(1.0, float(np.max(np.abs(x))))
-    stat = float(np.max(np.abs(g - Je.T @ y_eq - Jc.T @ z))) / gscale
+    # stationarity row by row, relative to the row's own terms: a muscle of tiny moment arm
+    # carries a small force whose error a residual scaled by the largest gradient would hide
+    row = np.abs(g) + np.abs(Je.T) @ np.abs(y_eq) + np.abs(Jc.T) @ np.abs(z)
+    row = row + 1e-14 * max(float(np.max(row)), 1e-300)  # (objectives of any units)
+    stat = float(np.max(np.abs(g - Je.T @ y_eq - Jc.T @ z) / row))
     prim = float(np.max(np.abs(e))) / (1.0 + float(np.max(np.abs(Je) @ np.abs(x))))
     viol = float(np.max(np.maximum(-cvals, 0.0))) / xscale
     sign = float(np.max(np.maximum(-z, 0.0), initial=0.0)) / gscale
-    comp = float(np.max(np.abs(z * cvals), initial=0.0)) / (gscale * xscale)
+    # complementarity of each bound row, relative to its muscle's own terms as well
+    var = np.argmax(np.abs(Jc), axis=1)
+    comp = float(np.max(np.minimum(np.abs(z) / row[var], np.abs(cvals) / (1.0 + np.abs(x[var]))),
+                        initial=0.0))
     return max(stat, prim, viol, sign, comp)
 
 
@@ -298,7 +305,7 @@ def test_batch_jacobians_equal_finite_differences_and_sensitivity(criterion, opt
              "muscles.m1.pcsa": float(rng.uniform(1, 4)),
              "loads.bite.magnitude": float(rng.uniform(*bites))} for _ in range(6)]
     plans = pd.DataFrame(rows)
-    F, jac, diag = invstat.jacobian_batch(model, criterion, plans, wrt=list(WRT),
+    _, jac, diag = invstat.jacobian_batch(model, criterion, plans, wrt=list(WRT),
                                           options=options, diagnostics=True)
     J = jac.to_numpy().reshape(len(rows), len(model.muscles), len(WRT))
     certified = 0

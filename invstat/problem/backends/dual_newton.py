@@ -44,6 +44,7 @@ from __future__ import annotations
 import hashlib
 import threading
 from collections import OrderedDict
+from typing import Any
 
 import casadi as ca
 import numpy as np
@@ -94,7 +95,7 @@ class _Costs:
     def __init__(self, cost, n: int):
         coefs = cost.coefficients(n)
         self.linear = ca.SX.zeros(n)
-        self.terms: list[tuple[object, float]] = []
+        self.terms: list[tuple[Any, float]] = []
         for c, e in zip(coefs, cost.exponents, strict=True):
             if e == 1.0:
                 self.linear = self.linear + c
@@ -216,7 +217,7 @@ class DualNewton:
         ``fun``, ``kkt`` (residual), ``certified`` (0/1) and the pieces of the Jacobian."""
         if self._symbolic is not None:
             return self._symbolic
-        eq, n, k = self.eq, self.n, self.k
+        eq, n = self.eq, self.n
         G, h = eq.G, eq.h
         U = eq.fmax if self.upper else None
         costs = self.costs
