@@ -61,8 +61,11 @@ def test_min_stress_cubed_crowninshield_brand():
     mp = np.maximum(m, 0)
     shape = A ** 1.5 * np.sqrt(mp)
     res = invstat.solve(mdl, "min_stress_cubed")
-    assert res.solver == "ipopt"
+    assert res.solver == "dual_newton"  # the compiled solver of separable costs
     check(res, mdl, shape * M / np.sum(mp * shape))
+    ref = invstat.solve(mdl, "min_stress_cubed", options={"backend": "ipopt"})
+    assert ref.solver == "ipopt"
+    check(ref, mdl, shape * M / np.sum(mp * shape))
 
 
 @pytest.mark.parametrize("power", [1.5, 2, 3, 4.5])
@@ -71,8 +74,12 @@ def test_polynomial_activation_power(power):
     mp = np.maximum(m, 0)
     shape = fmax ** (power / (power - 1)) * mp ** (1 / (power - 1))
     res = invstat.solve(mdl, "polynomial", options={"p": power})
-    assert res.solver == ("clarabel" if power == 2 else "ipopt")
+    assert res.solver == "dual_newton"
     check(res, mdl, shape * M / np.sum(mp * shape))
+    backend = "clarabel" if power == 2 else "ipopt"
+    ref = invstat.solve(mdl, "polynomial", options={"p": power, "backend": backend})
+    assert ref.solver == backend
+    check(ref, mdl, shape * M / np.sum(mp * shape))
 
 
 def test_polynomial_default_power_is_two():
@@ -226,7 +233,7 @@ def test_backend_choice_and_capability_error():
 
 
 def test_result_diagnostics():
-    res = invstat.solve(model(), "min_force_squared")
+    res = invstat.solve(model(), "min_force_squared", options={"backend": "clarabel"})
     assert res.solver == "clarabel" and res.nit > 0 and res.solve_time > 0
     assert res.kkt_residual < 1e-8
     assert res.info["objective_class"] == "quadratic"

@@ -11,7 +11,7 @@ with ``s = G^T lam``, and the minimiser is explicit in the multipliers: ``F_i(s_
 fixed number of monotone Newton steps), clipped to the bounds. The dual gradient is
 ``h - G F(lam)``, its Hessian ``-G diag(dF/ds) G^T`` (``k x k``). :class:`DualNewton` writes a
 fixed number of Newton steps on ``q`` (option ``newton_steps``, the first ones with a
-backtracking Armijo line search over ``1, 1/2, ..., 1/16``) from the minimum-energy start, as
+backtracking Armijo line search over ``1, 1/2, 1/4, 1/8``) from the minimum-energy start, as
 one CasADi SX expression of the parameter vector, so :class:`~invstat.problem.jit.
 MappedFunction` JIT-compiles it and maps it over the cases exactly as the spring closed form.
 
@@ -55,9 +55,9 @@ from invstat.problem.jit import MappedFunction
 __all__ = ["LINE_SEARCH_STEPS", "DualNewton", "DualNewtonKernel", "not_applicable"]
 
 #: Newton steps with the backtracking line search (the rest take full steps).
-LINE_SEARCH_STEPS = 8
+LINE_SEARCH_STEPS = 5
 #: Step lengths tried by the line search, longest first (the last is taken if none passes).
-LINE_SEARCH_LENGTHS = (1.0, 0.5, 0.25, 0.125, 0.0625)
+LINE_SEARCH_LENGTHS = (1.0, 0.5, 0.25, 0.125)
 #: Armijo's sufficient-increase fraction.
 ARMIJO = 1e-4
 #: Newton steps of the inner solve ``phi'(F) = s`` of a cost with several power terms.
@@ -128,6 +128,30 @@ class _Costs:
             total = total + c
             ok = ok * (c >= 0)
         return ok * (total > 0)
+
+    def evaluate(self, t, U):
+        """``(F, phi(F), D)`` at ``t = s - linear`` ((n,) SX each): the Lagrangian's minimiser
+        over the box, its cost and ``dF/ds`` (zero at a bound). One power term: one root per
+        muscle (``c F^e = F t / e`` and ``phi'' = (e - 1) t / F`` where free)."""
+        if len(self.terms) != 1:
+            F = self.minimiser(t)
+            if U is not None:
+                F = ca.fmin(F, U)
+            free = (t > 0) * ((F < U) if U is not None else 1)
+            D = ca.if_else(free, 1.0 / ca.fmax(self.d2phi(F), 1e-300), 0.0)
+            return F, self.phi(F), D
+        (c, e), = self.terms
+        pos = t > 0
+        tp = ca.fmax(t, 0.0)
+        F = ca.if_else(pos, _root(tp / (c * e), 1.0 / (e - 1.0)), 0.0)
+        phi = self.linear * F + F * tp / e
+        D = ca.if_else(pos, F / ((e - 1.0) * ca.fmax(tp, 1e-300)), 0.0)
+        if U is not None:
+            up = F >= U
+            F = ca.if_else(up, U, F)
+            phi = ca.if_else(up, self.linear * U + c * _pow(U, e), phi)
+            D = ca.if_else(up, 0.0, D)
+        return F, phi, D
 
     def minimiser(self, t):
         """(n,) SX: the ``F >= 0`` with ``phi'(F) - linear = t`` (0 where ``t <= 0``)."""
@@ -205,12 +229,13 @@ class DualNewton:
     # -- the algorithm, symbolic in eq.p -----------------------------------------------------
     def forces_of(self, lam, G, U):
         """(n,) SX: the minimiser ``F(lam)`` of the Lagrangian over the box."""
-        s = G.T @ lam
-        F = self.costs.minimiser(s - self.costs.linear)
-        return ca.fmin(F, U) if U is not None else F
+        return self.costs.evaluate(G.T @ lam - self.costs.linear, U)[0]
 
-    def dual_value(self, lam, F, G, h):
-        return ca.sum1(self.costs.phi(F)) - ca.dot(G.T @ lam, F) + ca.dot(lam, h)
+    def at(self, lam, G, h, U):
+        """``(F, D, q)`` at the multipliers ``lam``: forces, ``dF/ds``, the dual value."""
+        s = G.T @ lam
+        F, phi, D = self.costs.evaluate(s - self.costs.linear, U)
+        return F, D, ca.sum1(phi) - ca.dot(s, F) + ca.dot(lam, h)
 
     def symbolic(self) -> dict:
         """The unrolled solve as SX expressions of ``eq.p`` (built once): ``F``, ``lam``,
@@ -230,27 +255,24 @@ class DualNewton:
         F_sur = W * (G.T @ ca.solve(M0, h))
         lam = ca.solve(M0, G @ (W * (costs.dphi(ca.fmax(F_sur, 0.0)))))
         reg = HESSIAN_REGULARISATION * M0
+        F, D, q = self.at(lam, G, h, U)
         for it in range(self.steps):
-            F = self.forces_of(lam, G, U)
-            t = G.T @ lam - costs.linear
-            free = (t > 0) * ((F < U) if U is not None else 1)
-            D = ca.if_else(free, 1.0 / ca.fmax(costs.d2phi(F), 1e-300), 0.0)
             g = h - G @ F
             H = G @ ca.diag(D) @ G.T + reg
             d = ca.solve(H, g)
             if it < LINE_SEARCH_STEPS:
-                q0 = self.dual_value(lam, F, G, h)
                 slope = ca.dot(g, d)
                 chosen = None
                 for a in reversed(LINE_SEARCH_LENGTHS):
                     trial = lam + a * d
-                    Ft = self.forces_of(trial, G, U)
-                    ok = self.dual_value(trial, Ft, G, h) >= q0 + ARMIJO * a * slope
+                    qt = self.at(trial, G, h, U)[2]
+                    ok = qt >= q + ARMIJO * a * slope
                     chosen = trial if chosen is None else ca.if_else(ok, trial, chosen)
+                assert chosen is not None
                 lam = chosen
             else:
                 lam = lam + d
-        F = self.forces_of(lam, G, U)
+            F, D, q = self.at(lam, G, h, U)
         self._symbolic = {"F": F, "lam": lam, **self._certificate(F, lam, G, h, U)}
         return self._symbolic
 
