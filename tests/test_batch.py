@@ -202,7 +202,7 @@ def test_optimisation_batch_equals_one_at_a_time(model, name):
         pytest.skip(f"{name} not registered on this branch")
     plans = _plans(np.random.default_rng(11), n=5, keys=("dtr", "drot", "pitch_left"))
     forces, diag = solve_batch(model, name, plans, diagnostics=True)
-    assert diag.method.startswith("batch_")
+    assert diag.method.startswith("batch_") or diag.method.endswith("dual_newton")
     for i, r in enumerate(_one_at_a_time(model, plans, name)):
         np.testing.assert_allclose(forces.iloc[i].to_numpy(), r.x, rtol=RTOL,
                                    atol=RTOL * np.max(np.abs(r.x)))

@@ -220,10 +220,12 @@ def test_min_joint_reaction_identical_muscles_nonunique():
 
 def test_backend_choice_and_capability_error():
     mdl = model()
-    a = invstat.solve(mdl, "min_force_squared")
+    a = invstat.solve(mdl, "min_force_squared", options={"backend": "clarabel"})
     b = invstat.solve(mdl, "min_force_squared", options={"backend": "ipopt"})
-    assert (a.solver, b.solver) == ("clarabel", "ipopt")
+    c = invstat.solve(mdl, "min_force_squared")  # auto: the compiled solver
+    assert (a.solver, b.solver, c.solver) == ("clarabel", "ipopt", "dual_newton")
     np.testing.assert_allclose(a.x, b.x, rtol=1e-7)
+    np.testing.assert_allclose(c.x, b.x, rtol=1e-7)
     with pytest.raises(invstat.OptionError,
                        match=r"smooth non-quadratic objective, which the clarabel backend "
                              r"cannot take .*use backend='ipopt'"):

@@ -25,7 +25,7 @@ from invstat import status as st
 from invstat import tolerances as tol
 from invstat.problem.cases import CaseChunk, CaseResults
 from invstat.problem.compiled import CompiledProblem
-from invstat.problem.jit import MappedFunction
+from invstat.problem.jit import MappedFunction, case_inputs, fold_unvaried
 from invstat.result import Result
 
 __all__ = ["ClosedFormKernel", "CompiledClosedForm"]
@@ -49,14 +49,10 @@ class ClosedFormKernel:
     def __init__(self, eq, forces, names: tuple[str, ...], base: np.ndarray,
                  wrt: tuple[str, ...], jit: bool, label: str, residual: bool = True,
                  reactions: bool = False):
-        inputs = tuple(dict.fromkeys(names + wrt))
+        x, pe, inputs = case_inputs(eq, names, base, wrt)
         self.n = eq.n_muscles
         self.k = len(wrt)
         self.residual = bool(residual)
-        pos = {eq.index(nm): j for j, nm in enumerate(inputs)}
-        x = ca.SX.sym("x", len(inputs))
-        pe = ca.vertcat(*[x[pos[i]] if i in pos else ca.SX(float(base[i]))
-                          for i in range(base.size)])
         # every output symbolic in eq.p first, then ONE substitution of the fixed entries, so
         # the outputs share their subexpressions (G, the lines of action) in one graph
         symbolic = [forces]
@@ -73,14 +69,8 @@ class ClosedFormKernel:
             xw = ca.vertcat(*[x[inputs.index(w)] for w in wrt])
             outs.append(ca.reshape(ca.jacobian(F, xw), self.n * self.k, 1))  # column-major
         outs += subst[1:]
-        extra = inputs[len(names):]
-        if extra:
-            # wrt keys that are not varied: differentiate first, then fold their base values
-            # into constants (13,000 -> 1,000 operations for all 8 plan keys on a 2-key grid)
-            xv = ca.SX.sym("xv", len(names))
-            repl = ca.vertcat(xv, ca.DM([float(base[eq.index(nm)]) for nm in extra]))
-            outs = ca.substitute(outs, [x], [repl])
-            x = xv
+        # wrt keys that are not varied: differentiate first, then fold their base values
+        outs, x = fold_unvaried(eq, outs, x, names, inputs, base)
         self.inputs = names
         self.fn = MappedFunction(label, x, outs, jit)
         self.jit = self.fn.jit

@@ -415,34 +415,43 @@ class CompiledOptimisation(CompiledProblem):
         for i in np.flatnonzero(nonunique):
             message[i] += st.message("nonunique_batch")
         codes = np.full(c, st.codes(["optimal"])[0], np.int8)
-        for i in np.flatnonzero(fallback):
+        rows = np.flatnonzero(fallback)
+        self._one_at_a_time(P[:, rows], rows, F=F, X=X, Y=Y, residual=residual,
+                            status=codes, nit=nit, message=message, nonunique=nonunique,
+                            tie_break=tie)
+        return CaseResults(forces=F, status=codes, residual=residual, nit=nit,
+                           nonunique=nonunique, message=message,
+                           method=f"batch_{self.backend}", variables=X, multipliers=Y,
+                           tie_break=tie, fallback=int(fallback.sum()))
+
+    def _one_at_a_time(self, P: np.ndarray, rows, *, F, X, Y, residual, status, nit, message,
+                       nonunique, tie_break) -> None:
+        """Re-solve the cases ``rows`` (their parameter vectors: the columns of ``P``) with
+        :meth:`solve` and write its answers into the batch's arrays (in place): the reference
+        path of the batch."""
+        form = self.form
+        for j, i in enumerate(rows):
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", InvstatWarning)
                 try:
-                    res = self.solve(P[:, i].copy())
+                    res = self.solve(np.array(P[:, j], float))
                 except InvstatError as exc:
-                    F[i] = np.nan
+                    F[i] = X[i] = Y[i] = np.nan
                     residual[i] = np.nan
-                    nonunique[i] = False
-                    codes[i] = st.codes([st.status_of_error(exc)])[0]
+                    nit[i] = 0
+                    nonunique[i] = tie_break[i] = False
+                    status[i] = st.codes([st.status_of_error(exc)])[0]
                     message[i] = st.error_message(exc)
-                    X[i] = np.nan
-                    Y[i] = np.nan
-                    tie[i] = False
                     continue
             F[i] = res.x
             residual[i] = res.residual
-            codes[i] = st.codes([res.status])[0]
+            status[i] = st.codes([res.status])[0]
             nit[i] = res.nit
             message[i] = res.message
             nonunique[i] = res.nonunique
             X[i] = res.decision_vector if res.variables else np.nan
             Y[i] = (form.stack_multipliers(res.multipliers) if res.multipliers else np.nan)
-            tie[i] = res.tie_break is not None
-        return CaseResults(forces=F, status=codes, residual=residual, nit=nit,
-                           nonunique=nonunique, message=message,
-                           method=f"batch_{self.backend}", variables=X, multipliers=Y,
-                           tie_break=tie, fallback=int(fallback.sum()))
+            tie_break[i] = res.tie_break is not None
 
     def _residuals(self, P, F, X) -> np.ndarray:
         """Mapped :meth:`~invstat.statics.Equilibrium.residual` of many cases."""
@@ -478,34 +487,13 @@ class CompiledOptimisation(CompiledProblem):
         J = res.get("jacobian")
         pending = np.zeros(c, bool) if wrt else None
         fallback = np.flatnonzero(~ok)
-        P = chunk.P if fallback.size else None
-        for i in fallback:
-            assert P is not None
-            with warnings.catch_warnings():
-                warnings.simplefilter("ignore", InvstatWarning)
-                try:
-                    r = self.solve(P[:, i].copy())
-                except InvstatError as exc:
-                    F[i] = X[i] = Y[i] = np.nan
-                    residual[i] = np.nan
-                    nit[i] = 0
-                    codes[i] = st.codes([st.status_of_error(exc)])[0]
-                    message[i] = st.error_message(exc)
-                    if J is not None:
-                        J[i] = np.nan
-                    continue
-            F[i] = r.x
-            residual[i] = r.residual
-            codes[i] = st.codes([r.status])[0]
-            nit[i] = r.nit
-            message[i] = r.message
-            nonunique[i] = r.nonunique
-            X[i] = r.decision_vector if r.variables else np.nan
-            Y[i] = (form.stack_multipliers(r.multipliers) if r.multipliers else np.nan)
-            tie[i] = r.tie_break is not None
+        if fallback.size:
+            self._one_at_a_time(chunk.subset(fallback).P, fallback, F=F, X=X, Y=Y,
+                                residual=residual, status=codes, nit=nit, message=message,
+                                nonunique=nonunique, tie_break=tie)
             if J is not None and pending is not None:
-                J[i] = np.nan
-                pending[i] = True  # the reference derivatives of this solution decide
+                J[fallback] = np.nan
+                pending[fallback] = True  # the reference derivatives of these solutions decide
         return CaseResults(forces=F, status=codes, residual=residual, nit=nit,
                            nonunique=nonunique, message=message,
                            method="jit_dual_newton" if kern.jit else "dual_newton",

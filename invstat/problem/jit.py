@@ -28,7 +28,8 @@ import numpy as np
 
 from invstat.errors import InvstatWarning
 
-__all__ = ["JIT_FLAGS", "MAP_BLOCK", "MappedFunction", "find_compiler", "on_exit"]
+__all__ = ["JIT_FLAGS", "MAP_BLOCK", "MappedFunction", "case_inputs", "find_compiler",
+           "fold_unvaried", "on_exit"]
 
 #: Cases per call of a mapped function (CasADi builds a map in time proportional to its size,
 #: so one block size is built once and reused).
@@ -74,6 +75,33 @@ def _remove_jit_directory(path: str) -> None:
         callback()
     gc.collect()
     shutil.rmtree(path, ignore_errors=True)
+
+
+def case_inputs(eq, names: tuple[str, ...], base: np.ndarray, wrt: tuple[str, ...]):
+    """The input of a kernel specialised to a chunk: ``(x, pe, inputs)``.
+
+    ``inputs`` are the varied ``names`` then the ``wrt`` names that are not varied, ``x`` the
+    (len(inputs),) SX of their values and ``pe`` the parameter vector with every other entry
+    folded to its ``base`` value (a constant)."""
+    inputs = tuple(dict.fromkeys(tuple(names) + tuple(wrt)))
+    pos = {eq.index(nm): j for j, nm in enumerate(inputs)}
+    x = ca.SX.sym("x", len(inputs))
+    pe = ca.vertcat(*[x[pos[i]] if i in pos else ca.SX(float(base[i]))
+                      for i in range(base.size)])
+    return x, pe, inputs
+
+
+def fold_unvaried(eq, outs: list, x, names: tuple[str, ...], inputs: tuple[str, ...],
+                  base: np.ndarray):
+    """``(outs, x)`` with the ``wrt`` inputs that are not varied (after ``names`` in
+    ``inputs``) folded to their base values, once the outputs are differentiated (13,000 ->
+    1,000 operations for all 8 plan keys on a 2-key grid)."""
+    extra = inputs[len(names):]
+    if not extra:
+        return outs, x
+    xv = ca.SX.sym("xv", len(names))
+    repl = ca.vertcat(xv, ca.DM([float(base[eq.index(nm)]) for nm in extra]))
+    return ca.substitute(outs, [x], [repl]), xv
 
 
 class MappedFunction:

@@ -50,7 +50,7 @@ import casadi as ca
 import numpy as np
 
 from invstat import tolerances as tol
-from invstat.problem.jit import MappedFunction
+from invstat.problem.jit import MappedFunction, case_inputs, fold_unvaried
 
 __all__ = ["LINE_SEARCH_STEPS", "DualNewton", "DualNewtonKernel", "not_applicable"]
 
@@ -360,11 +360,7 @@ class DualNewtonKernel:
     def __init__(self, solver: DualNewton, names, base, wrt, jit: bool, label: str):
         eq = solver.eq
         sym = solver.symbolic()
-        inputs = tuple(dict.fromkeys(tuple(names) + tuple(wrt)))
-        pos = {eq.index(nm): j for j, nm in enumerate(inputs)}
-        x = ca.SX.sym("x", len(inputs))
-        pe = ca.vertcat(*[x[pos[i]] if i in pos else ca.SX(float(base[i]))
-                          for i in range(base.size)])
+        x, pe, inputs = case_inputs(eq, names, base, wrt)
         outs = [sym["F"], sym["multipliers"], sym["fun"], sym["kkt"], sym["residual"],
                 sym["certified"]]
         self.k = len(wrt)
@@ -372,13 +368,7 @@ class DualNewtonKernel:
         if wrt:
             J = solver.jacobian_expression(sym["lam"], [eq.index(w) for w in wrt])
             outs.append(ca.reshape(J, self.n * self.k, 1))  # column-major
-        outs = ca.substitute(outs, [eq.p], [pe])
-        extra = inputs[len(names):]
-        if extra:
-            xv = ca.SX.sym("xv", len(names))
-            repl = ca.vertcat(xv, ca.DM([float(base[eq.index(nm)]) for nm in extra]))
-            outs = ca.substitute(outs, [x], [repl])
-            x = xv
+        outs, x = fold_unvaried(eq, ca.substitute(outs, [eq.p], [pe]), x, names, inputs, base)
         self.inputs = tuple(names)
         self.fn = MappedFunction(label, x, list(outs), jit)
         self.jit = self.fn.jit
