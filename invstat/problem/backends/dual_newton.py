@@ -345,7 +345,8 @@ class DualNewton:
         """One case at the full parameter vector ``p`` ((n_p,) float), CasADi's virtual
         machine: ``forces``, ``multipliers``, ``fun``, ``kkt``, ``residual``, ``certified``."""
         names = tuple(self.eq.p_names)
-        kern = self.kernel(names, np.asarray(p, float))
+        # every entry is an input: one kernel (the base is never read) for every p
+        kern = self.kernel(names, np.zeros(len(names)))
         return {k: v[0] for k, v in kern(np.asarray(p, float)[None, :], 1).items()}
 
 
