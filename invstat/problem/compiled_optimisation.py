@@ -50,6 +50,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+import invstat.statics.checks as checks
 from invstat import status as st
 from invstat import tolerances as tol
 from invstat.errors import InvstatError, InvstatWarning
@@ -352,6 +353,8 @@ class CompiledOptimisation(CompiledProblem):
     def solve_many(self, chunk: CaseChunk, *, wrt: tuple[str, ...] = (), jit: bool = False,
                    threads: int = 1, diagnostics: bool = True,
                    reactions: bool = False) -> CaseResults:
+        if self.dual_newton is not None:
+            return self._solve_compiled(chunk, tuple(wrt), jit, threads)
         rejected = self.screen(chunk)
         keep = np.setdiff1d(np.arange(chunk.n_cases),
                             np.fromiter(rejected, np.intp, len(rejected)))
@@ -364,20 +367,12 @@ class CompiledOptimisation(CompiledProblem):
                           variables=np.full((c, form.nx), np.nan),
                           multipliers=np.full((c, form.n_multipliers), np.nan),
                           tie_break=np.zeros(c, bool))
-        if self.dual_newton is not None:
-            out.method = "jit_dual_newton" if jit else "dual_newton"
-            if wrt:
-                out.jacobian = np.full((c, n, len(wrt)), np.nan)
-                out.jacobian_pending = np.zeros(c, bool)
         if keep.size:
             with self._lock:  # one solver state per compiled problem (Dask workers: threads)
-                part = (self._solve_kept(chunk.subset(keep)) if self.dual_newton is None else
-                        self._solve_compiled(chunk.subset(keep), tuple(wrt), jit, threads))
+                part = self._solve_kept(chunk.subset(keep))
             for name in ("forces", "status", "residual", "nit", "nonunique", "variables",
-                         "multipliers", "tie_break", "jacobian", "jacobian_pending"):
-                if getattr(part, name) is not None and getattr(out, name) is not None:
-                    getattr(out, name)[keep] = getattr(part, name)
-            out.method = part.method
+                         "multipliers", "tie_break"):
+                getattr(out, name)[keep] = getattr(part, name)
             assert out.message is not None and part.message is not None
             for j, i in enumerate(keep):
                 out.message[i] = part.message[j]
@@ -467,13 +462,20 @@ class CompiledOptimisation(CompiledProblem):
 
     def _solve_compiled(self, chunk: CaseChunk, wrt: tuple[str, ...], jit: bool,
                         threads: int) -> CaseResults:
-        """The dual Newton kernel for every case of ``chunk`` (screened), the reference path
-        (:meth:`solve`) for the cases it does not certify."""
+        """The dual Newton kernel for every case of ``chunk`` (the screen in the same call,
+        flagged cases checked exactly), the reference path (:meth:`solve`) for the cases it
+        does not certify."""
         assert self.dual_newton is not None
         form, c = self.form, chunk.n_cases
         kern = self.dual_newton.kernel(chunk.names, chunk.base, wrt, jit)
         res = kern(chunk.X, threads)
-        ok = res["certified"]
+        suspect = np.flatnonzero(~(res["screen"] == 0.0))
+        rejected = {}
+        if suspect.size:
+            found = checks.reject(self.eq, chunk.subset(suspect).P, np.ones(suspect.size, bool))
+            rejected = {int(suspect[j]): v for j, v in found.items()}
+        ok = res["certified"].copy()
+        ok[list(rejected)] = True  # no fallback: rejected below
         F = reported_forces(form, res["forces"])
         X = res["forces"].copy()
         Y = res["multipliers"].copy()
@@ -494,8 +496,10 @@ class CompiledOptimisation(CompiledProblem):
             if J is not None and pending is not None:
                 J[fallback] = np.nan
                 pending[fallback] = True  # the reference derivatives of these solutions decide
-        return CaseResults(forces=F, status=codes, residual=residual, nit=nit,
-                           nonunique=nonunique, message=message,
-                           method="jit_dual_newton" if kern.jit else "dual_newton",
-                           variables=X, multipliers=Y, tie_break=tie, jacobian=J,
-                           jacobian_pending=pending, fallback=int(fallback.size))
+        out = CaseResults(forces=F, status=codes, residual=residual, nit=nit,
+                          nonunique=nonunique, message=message,
+                          method="jit_dual_newton" if kern.jit else "dual_newton",
+                          variables=X, multipliers=Y, tie_break=tie, jacobian=J,
+                          jacobian_pending=pending, fallback=int(fallback.size))
+        out.reject(rejected)
+        return out

@@ -49,6 +49,7 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+import invstat.statics.checks as checks
 from invstat import tolerances as tol
 from invstat.problem.jit import MappedFunction, case_inputs, fold_unvaried
 
@@ -356,7 +357,8 @@ class DualNewtonKernel:
     JIT-compiled where asked and mapped over cases (:class:`~invstat.problem.jit.
     MappedFunction`)."""
 
-    OUTPUTS = ("forces", "multipliers", "fun", "kkt", "residual", "certified")
+    OUTPUTS = ("forces", "multipliers", "fun", "kkt", "residual", "certified", "jacobian",
+               "screen")
 
     def __init__(self, solver: DualNewton, names, base, wrt, jit: bool, label: str):
         eq = solver.eq
@@ -369,7 +371,12 @@ class DualNewtonKernel:
         if wrt:
             J = solver.jacobian_expression(sym["lam"], [eq.index(w) for w in wrt])
             outs.append(ca.reshape(J, self.n * self.k, 1))  # column-major
-        outs, x = fold_unvaried(eq, ca.substitute(outs, [eq.p], [pe]), x, names, inputs, base)
+        else:
+            outs.append(ca.SX(0.0))
+        outs = ca.substitute(outs, [eq.p], [pe])
+        # the geometry-and-mechanism screen of the batch, in the same function
+        outs.append(checks.screen_expression(eq, outs[0], pe))
+        outs, x = fold_unvaried(eq, outs, x, names, inputs, base)
         self.inputs = tuple(names)
         self.fn = MappedFunction(label, x, list(outs), jit)
         self.jit = self.fn.jit
@@ -378,11 +385,12 @@ class DualNewtonKernel:
     def __call__(self, X: np.ndarray, threads: int) -> dict[str, np.ndarray]:
         """Evaluate ``X`` ((c, len(inputs)) float): ``forces`` (c, n), ``multipliers`` (c,
         n_multipliers), ``fun``, ``kkt``, ``residual`` (c,), ``certified`` (c,) bool (finite
-        numbers only), ``jacobian`` (c, n, q)."""
+        numbers only), ``screen`` (c,) (non-zero: check the case exactly,
+        :func:`invstat.statics.checks.screen_expression`) and ``jacobian`` (c, n, q)."""
         outs = self.fn(X, threads)
         c = X.shape[0]
         res = {name: outs[j] for j, name in enumerate(self.OUTPUTS)}
-        for name in ("fun", "kkt", "residual"):
+        for name in ("fun", "kkt", "residual", "screen"):
             res[name] = res[name].reshape(c)
         finite = (np.isfinite(res["forces"]).all(axis=1)
                   & np.isfinite(res["multipliers"]).all(axis=1) & np.isfinite(res["kkt"])
@@ -391,4 +399,6 @@ class DualNewtonKernel:
         if self.k:
             res["jacobian"] = np.ascontiguousarray(
                 outs[6].reshape(c, self.k, self.n).transpose(0, 2, 1))
+        else:
+            del res["jacobian"]
         return res
