@@ -245,7 +245,8 @@ def test_degenerate_and_infeasible_cases_are_counted_and_equal_the_reference():
         solvers.append(own.solver)
         assert status[i] == own.status == ref.status, (i, own.message)
         x = F.iloc[i].to_numpy()
-        np.testing.assert_allclose(x, own.x, rtol=1e-10, atol=1e-10 * max(1.0, np.nanmax(x)))
+        scale = float(np.max(np.nan_to_num(x), initial=1.0))  # (all NaN when infeasible)
+        np.testing.assert_allclose(x, own.x, rtol=1e-10, atol=1e-10 * scale)
         if own.solver != "dual_newton":
             assert "not certified" in own.info["dual_newton"], i
             np.testing.assert_array_equal(own.x, ref.x)

@@ -54,7 +54,7 @@ def test_solve_with_options_json(capsys):
                               "loads"]
     api = invstat.solve("default", "polynomial", options={"p": 3})
     np.testing.assert_allclose(list(data["muscle_forces"].values()), api.x, rtol=1e-12)
-    assert data["solver"] == "ipopt"
+    assert data["solver"] == "dual_newton"  # the compiled solver of separable criteria
 
 
 def test_solve_table_option(capsys):

@@ -115,7 +115,8 @@ def test_clarabel_iteration_limit_is_reported(monkeypatch, fresh_problems):
     from invstat.problem import backends
 
     monkeypatch.setitem(backends.CLARABEL_SETTINGS, "max_iter", 1)
-    res = invstat.solve(several_model(), "min_force_squared")
+    # the reference backend (the compiled solver is certified or falls back to it)
+    res = invstat.solve(several_model(), "min_force_squared", options={"backend": "clarabel"})
     assert res.status == "iteration_limit" and not res.success
     assert "MaxIterations" in res.message
     assert np.isnan(res.x).all()
@@ -126,7 +127,7 @@ def test_ipopt_iteration_limit_is_reported(monkeypatch, fresh_problems):
     from invstat.problem import backends
 
     monkeypatch.setitem(backends.IPOPT_OPTIONS, "ipopt.max_iter", 1)
-    res = invstat.solve(several_model(), "min_stress_cubed")
+    res = invstat.solve(several_model(), "min_stress_cubed", options={"backend": "ipopt"})
     assert res.status == "iteration_limit" and not res.success
     assert res.message.startswith("the ipopt backend stopped with Maximum_Iterations_Exceeded")
     assert 'Try backend="ipopt"' not in res.message  # it is already ipopt

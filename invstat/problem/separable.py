@@ -16,10 +16,10 @@ reference backends (Clarabel, Ipopt) and the compiled solver solve one problem.
 Examples
 --------
 >>> import casadi as ca
->>> cost = SeparableCost.power(ca.SX([1.0, 2.0]), 3)
+>>> cost = SeparableCost.power(ca.SX([1.0, 2.0]), 3)  # phi_i(F) = c_i F^3
 >>> F = ca.SX.sym("F", 2)
->>> str(ca.simplify(cost.costs(F)[1]))
-'(2*(sq(F_1)*F_1))'
+>>> ca.Function("phi", [F], [cost.costs(F)])([1.0, 2.0]).full().ravel().tolist()
+[1.0, 16.0]
 """
 
 from __future__ import annotations
