@@ -5,8 +5,9 @@
 CasADi function (``invstat.problem.backends.dual_newton``) in ``invstat.solve`` and in batches;
 a case it does not certify is re-solved by the reference backend (Clarabel or Ipopt). Checked:
 
-* compiled equals exact: on generated models (degenerate ones included) and on the 81-case BSSO
-  sweep, statuses equal the reference backends' and forces agree to 1e-9 relative wherever the
+* compiled equals exact: on generated models (the generator of tests/test_one_path.py, whose
+  degenerate modes give zero and tiny moment arms, mechanisms and lifting bites, and the random
+  hinges of tests/test_properties.py) and on the 81-case BSSO sweep, statuses equal the reference backends' and forces agree to 1e-9 relative wherever the
   reference's own KKT residual (one definition, :func:`kkt_residual`, for both answers) is below
   1e-10; elsewhere the compiled answer has the smaller KKT residual and an objective no larger
   (the assertion names the case);
@@ -29,6 +30,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from test_one_path import STRUCTURES, cases
+from test_properties import hinge_models
 
 import invstat
 from invstat import InvstatWarning
@@ -141,7 +143,7 @@ def smooth_examples(draw):
     return name, criterion, options, rows
 
 
-@settings(max_examples=40, deadline=None)
+@settings(max_examples=120, deadline=None)
 @given(smooth_examples())
 def test_compiled_equals_reference_on_generated_models(example):
     name, criterion, options, rows = example
@@ -155,6 +157,25 @@ def test_compiled_equals_reference_on_generated_models(example):
         where = f"{criterion} {options} on {name}, case {i}: {values}"
         compare_case(model, criterion, options, values, diag.table["status"].iloc[i],
                      F.iloc[i].to_numpy(), where)
+
+
+@settings(max_examples=40, deadline=None)
+@given(hinge_models(), st.sampled_from(SMOOTH), st.booleans())
+def test_compiled_equals_reference_on_random_hinge_models(data, config, bounds):
+    """The physics generator of tests/test_properties.py: 2-6 muscles with random lines."""
+    criterion, options = config
+    if bounds:
+        options = {**options, "upper_bounds": True}
+    model = invstat.model_from_dict(data)
+    mag = data["loads"]["bite"]["magnitude"]
+    rows = [{"loads.bite.magnitude": mag * f} for f in (0.5, 1.0, 1.5)]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", InvstatWarning)
+        F, diag = invstat.solve_batch(model, criterion, rows, options=options,
+                                      diagnostics=True)
+    for i, values in enumerate(rows):
+        compare_case(model, criterion, options, values, diag.table["status"].iloc[i],
+                     F.iloc[i].to_numpy(), f"{criterion} {options} on {data}, case {values}")
 
 
 # -- compiled equals exact: the BSSO sweep ------------------------------------------------------

@@ -137,7 +137,7 @@ def iter_batches(model: str | Path | Model, criterion: str | Criterion = "spring
         offsets_index = None
     if jit is None:
         jit = closed and jit_tools.find_compiler() is not None and (
-            total is None or total >= JIT_MIN_CASES)
+            total is None or total >= (cp.jit_min_cases or JIT_MIN_CASES))
     index_of = tuple(eq.index(nm) for nm in names)
     client, owned = client_for(scheduler)
     results: Iterator[dict]
@@ -198,10 +198,13 @@ def solve_batch(model: str | Path | Model, criterion: str | Criterion = "spring"
     diagnostics : bool, default False
         Also return a :class:`BatchDiagnostics` (status, residual, iterations, message per case).
     chunk_size : int, optional
-        Cases per chunk (default 100,000 for closed forms, 200 case-by-case).
+        Cases per chunk (default 100,000 for compiled criteria: closed forms and the dual Newton
+        solver; 200 otherwise).
     jit : bool, optional
-        JIT-compile closed forms with the C compiler. None (default): when a compiler is found
-        and there are at least :data:`JIT_MIN_CASES` cases. Without a compiler the CasADi
+        JIT-compile compiled criteria (closed forms, the dual Newton solver) with the C
+        compiler. None (default): when a compiler is found
+        and there are at least :data:`JIT_MIN_CASES` cases (the dual Newton solver:
+        200,000, its compile takes longer). Without a compiler the CasADi
         virtual machine is used (with a warning if ``jit=True`` was asked for).
     threads : int, optional
         Threads of CasADi's map over the cases of a chunk (default: all cores in-process, one

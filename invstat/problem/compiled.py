@@ -73,6 +73,12 @@ class CompiledProblem:
         and large chunks): closed forms, and the compiled solvers of optimisation criteria."""
         return False
 
+    @property
+    def jit_min_cases(self) -> int | None:
+        """Cases from which a batch with ``jit=None`` JIT-compiles this problem's kernels
+        (None: the batch's default, :data:`invstat.batch.batch.JIT_MIN_CASES`)."""
+        return None
+
     # -- the two verbs ---------------------------------------------------------------------
     def solve(self, p) -> Result:
         """The :class:`~invstat.Result` at one parameter vector ``p`` ((n_p,) float).

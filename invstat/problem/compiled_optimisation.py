@@ -55,6 +55,7 @@ from invstat import status as st
 from invstat import tolerances as tol
 from invstat.errors import InvstatError, InvstatWarning
 from invstat.problem.backends import (
+    DUAL_NEWTON_JIT_MIN_CASES,
     IPOPT_WARM_START,
     DualNewton,
     IpoptProblem,
@@ -142,6 +143,11 @@ class CompiledOptimisation(CompiledProblem):
     def compiled_kernels(self) -> bool:
         """True when batches run a compiled (JIT-able, mapped) solver: the dual Newton one."""
         return self.dual_newton is not None
+
+    @property
+    def jit_min_cases(self) -> int | None:
+        # compiling the dual Newton kernel takes 1-4 s; the virtual machine does ~10 us/case
+        return DUAL_NEWTON_JIT_MIN_CASES if self.dual_newton is not None else None
 
     # -- pieces ----------------------------------------------------------------------------
     @property

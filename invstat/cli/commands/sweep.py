@@ -93,14 +93,15 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="Dask scheduler: 'local:N' (N worker processes here) or an address "
                         "such as tcp://host:8786; default: in-process")
     p.add_argument("--chunk-size", type=int, default=None, metavar="N",
-                   help="cases per chunk (default 100000 for closed forms, 200 otherwise)")
+                   help="cases per chunk (default 100000 for compiled criteria: closed forms "
+                        "and the dual Newton solver; 200 otherwise)")
     p.add_argument("--threads", type=int, default=None, metavar="N",
-                   help="threads per process for compiled closed forms (default: all cores)")
+                   help="threads per process for compiled criteria (default: all cores)")
     p.add_argument("--max-cases", type=int, default=MAX_CASES, metavar="N",
                    help=f"refuse grids of more than N cases (default {MAX_CASES:.0e}); the "
                         "size and the estimated output are printed before long runs")
     p.add_argument("--jit", dest="jit", action="store_true", default=None,
-                   help="always JIT-compile closed forms (default: for large grids when a C "
+                   help="always JIT-compile compiled criteria (default: for large grids when a C "
                         "compiler is present)")
     p.add_argument("--no-jit", dest="jit", action="store_false",
                    help="never JIT-compile (use CasADi's virtual machine)")

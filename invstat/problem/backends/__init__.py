@@ -22,6 +22,7 @@ from __future__ import annotations
 from invstat.errors import OptionError
 from invstat.problem.backends.base import REGISTRY, Backend, Solution, ordered_blocks
 from invstat.problem.backends.clarabel import CLARABEL_SETTINGS, ClarabelBackend, ClarabelProblem
+from invstat.problem.backends.dual_newton import JIT_MIN_CASES as DUAL_NEWTON_JIT_MIN_CASES
 from invstat.problem.backends.dual_newton import DualNewton, DualNewtonKernel
 from invstat.problem.backends.dual_newton import not_applicable as dual_newton_not_applicable
 from invstat.problem.backends.ipopt import (
@@ -37,6 +38,7 @@ __all__ = [
     "BACKENDS",
     "CLARABEL_SETTINGS",
     "CLARABEL_STATUS",
+    "DUAL_NEWTON_JIT_MIN_CASES",
     "IPOPT_OPTIONS",
     "IPOPT_STATUS",
     "IPOPT_WARM_START",

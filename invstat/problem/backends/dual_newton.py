@@ -53,7 +53,7 @@ import invstat.statics.checks as checks
 from invstat import tolerances as tol
 from invstat.problem.jit import MappedFunction, case_inputs, fold_unvaried
 
-__all__ = ["LINE_SEARCH_STEPS", "DualNewton", "DualNewtonKernel", "not_applicable"]
+__all__ = ["JIT_MIN_CASES", "LINE_SEARCH_STEPS", "DualNewton", "DualNewtonKernel", "not_applicable"]
 
 #: Newton steps with the backtracking line search (the rest take full steps).
 LINE_SEARCH_STEPS = 5
@@ -65,6 +65,9 @@ ARMIJO = 1e-4
 INNER_STEPS = 8
 #: Relative regularisation of the dual Hessian (the minimum-energy metric) in the steps.
 HESSIAN_REGULARISATION = 1e-10
+#: A batch with ``jit=None`` JIT-compiles the kernel from this many cases (compiling takes
+#: 1-4 s; CasADi's virtual machine runs the kernel at ~10 us per case, JIT at 2-7 us).
+JIT_MIN_CASES = 200_000
 #: Kernels kept per solver.
 KERNEL_CACHE_SIZE = 32
 
