@@ -7,10 +7,11 @@ a case it does not certify is re-solved by the reference backend (Clarabel or Ip
 
 * compiled equals exact: on generated models (the generator of tests/test_one_path.py, whose
   degenerate modes give zero and tiny moment arms, mechanisms and lifting bites, and the random
-  hinges of tests/test_properties.py) and on the 81-case BSSO sweep, statuses equal the reference backends' and forces agree to 1e-9 relative wherever the
-  reference's own KKT residual (one definition, :func:`kkt_residual`, for both answers) is below
-  1e-10; elsewhere the compiled answer has the smaller KKT residual and an objective no larger
-  (the assertion names the case);
+  hinges of tests/test_properties.py) and on the 81-case BSSO sweep, statuses equal the
+  reference backends' and forces agree to 1e-9 relative wherever the reference's own KKT
+  residual (one definition, :func:`kkt_residual`, for both answers) is below 1e-10; elsewhere
+  the compiled answer has the smaller KKT residual and an objective no larger (the assertion
+  names the case);
 * fallback counted and correct: cases built to fail the certificate (one Newton step, a muscle
   through the hinge axis: a degenerate bound, an infeasible lifting bite) are counted and equal
   ``invstat.solve`` with the reference backend;
