@@ -61,8 +61,11 @@ def test_min_stress_cubed_crowninshield_brand():
     mp = np.maximum(m, 0)
     shape = A ** 1.5 * np.sqrt(mp)
     res = invstat.solve(mdl, "min_stress_cubed")
-    assert res.solver == "ipopt"
+    assert res.solver == "dual_newton"  # the compiled solver of separable costs
     check(res, mdl, shape * M / np.sum(mp * shape))
+    ref = invstat.solve(mdl, "min_stress_cubed", options={"backend": "ipopt"})
+    assert ref.solver == "ipopt"
+    check(ref, mdl, shape * M / np.sum(mp * shape))
 
 
 @pytest.mark.parametrize("power", [1.5, 2, 3, 4.5])
@@ -71,8 +74,12 @@ def test_polynomial_activation_power(power):
     mp = np.maximum(m, 0)
     shape = fmax ** (power / (power - 1)) * mp ** (1 / (power - 1))
     res = invstat.solve(mdl, "polynomial", options={"p": power})
-    assert res.solver == ("clarabel" if power == 2 else "ipopt")
+    assert res.solver == "dual_newton"
     check(res, mdl, shape * M / np.sum(mp * shape))
+    backend = "clarabel" if power == 2 else "ipopt"
+    ref = invstat.solve(mdl, "polynomial", options={"p": power, "backend": backend})
+    assert ref.solver == backend
+    check(ref, mdl, shape * M / np.sum(mp * shape))
 
 
 def test_polynomial_default_power_is_two():
@@ -213,10 +220,12 @@ def test_min_joint_reaction_identical_muscles_nonunique():
 
 def test_backend_choice_and_capability_error():
     mdl = model()
-    a = invstat.solve(mdl, "min_force_squared")
+    a = invstat.solve(mdl, "min_force_squared", options={"backend": "clarabel"})
     b = invstat.solve(mdl, "min_force_squared", options={"backend": "ipopt"})
-    assert (a.solver, b.solver) == ("clarabel", "ipopt")
+    c = invstat.solve(mdl, "min_force_squared")  # auto: the compiled solver
+    assert (a.solver, b.solver, c.solver) == ("clarabel", "ipopt", "dual_newton")
     np.testing.assert_allclose(a.x, b.x, rtol=1e-7)
+    np.testing.assert_allclose(c.x, b.x, rtol=1e-7)
     with pytest.raises(invstat.OptionError,
                        match=r"smooth non-quadratic objective, which the clarabel backend "
                              r"cannot take .*use backend='ipopt'"):
@@ -226,7 +235,7 @@ def test_backend_choice_and_capability_error():
 
 
 def test_result_diagnostics():
-    res = invstat.solve(model(), "min_force_squared")
+    res = invstat.solve(model(), "min_force_squared", options={"backend": "clarabel"})
     assert res.solver == "clarabel" and res.nit > 0 and res.solve_time > 0
     assert res.kkt_residual < 1e-8
     assert res.info["objective_class"] == "quadratic"

@@ -47,7 +47,7 @@ from invstat.statics.plan import supported_plan_keys
 __all__ = ["COMPILED_CHUNK", "CONDYLAR_FIELDS", "JIT_MIN_CASES", "LOOP_CHUNK", "LP_CHUNK",
            "BatchDiagnostics", "CaseSet", "iter_batches", "jacobian_batch", "solve_batch"]
 
-#: Cases per chunk for compiled (closed-form) criteria.
+#: Cases per chunk for compiled criteria (closed forms, the dual Newton solver).
 COMPILED_CHUNK = 100_000
 #: Cases per chunk for criteria solved case by case.
 LOOP_CHUNK = 200
@@ -119,7 +119,7 @@ def iter_batches(model: str | Path | Model, criterion: str | Criterion = "spring
     cp = compile_problem(crit, eq)
     if wrt_t:
         check_differentiable(cp)
-    closed = cp.kind == "closed_form"
+    closed = cp.compiled_kernels
     compiled_lp = getattr(cp, "compiled_lp", None) is not None
     size = positive_int(chunk_size, "chunk_size") or (
         COMPILED_CHUNK if closed else LP_CHUNK if compiled_lp else LOOP_CHUNK)
@@ -142,7 +142,7 @@ def iter_batches(model: str | Path | Model, criterion: str | Criterion = "spring
         offsets_index = None
     if jit is None:
         jit = (closed or compiled_lp) and jit_tools.find_compiler() is not None and (
-            total is None or total >= JIT_MIN_CASES)
+            total is None or total >= (cp.jit_min_cases or JIT_MIN_CASES))
     index_of = tuple(eq.index(nm) for nm in names)
     client, owned = client_for(scheduler)
     results: Iterator[dict]
@@ -207,12 +207,13 @@ def solve_batch(model: str | Path | Model, criterion: str | Criterion = "spring"
     diagnostics : bool, default False
         Also return a :class:`BatchDiagnostics` (status, residual, iterations, message per case).
     chunk_size : int, optional
-        Cases per chunk (default 100,000 for closed forms, 4,096 for the compiled LP solver,
-        200 case-by-case).
+        Cases per chunk (default 100,000 for compiled criteria: closed forms and the dual Newton
+        solver; 4,096 for the compiled LP solver; 200 case-by-case).
     jit : bool, optional
-        JIT-compile closed forms (and the compiled LP solver's data kernels) with the C compiler.
-        None (default): when a compiler is found
-        and there are at least :data:`JIT_MIN_CASES` cases. Without a compiler the CasADi
+        JIT-compile compiled criteria (closed forms, the dual Newton solver, the compiled LP
+        solver's data kernels) with the C compiler. None (default): when a compiler is found
+        and there are at least :data:`JIT_MIN_CASES` cases (the dual Newton solver:
+        200,000, its compile takes longer). Without a compiler the CasADi
         virtual machine is used (with a warning if ``jit=True`` was asked for).
     threads : int, optional
         Threads of CasADi's map over the cases of a chunk (default: all cores in-process, one

@@ -98,14 +98,15 @@ def configure(p: argparse.ArgumentParser) -> None:
                    help="Dask scheduler: 'local:N' (N worker processes here) or an address "
                         "such as tcp://host:8786; default: in-process")
     p.add_argument("--chunk-size", type=int, default=None, metavar="N",
-                   help="cases per chunk (default 100000 for closed forms, 200 otherwise)")
+                   help="cases per chunk (default 100000 for compiled criteria: closed forms "
+                        "and the dual Newton solver; 200 otherwise)")
     p.add_argument("--threads", type=int, default=None, metavar="N",
-                   help="threads per process for compiled closed forms (default: all cores)")
+                   help="threads per process for compiled criteria (default: all cores)")
     p.add_argument("--max-cases", type=int, default=MAX_CASES, metavar="N",
                    help=f"refuse grids of more than N cases (default {MAX_CASES:.0e}); the "
                         "size and the estimated output are printed before long runs")
     p.add_argument("--jit", dest="jit", action="store_true", default=None,
-                   help="always JIT-compile closed forms (default: for large grids when a C "
+                   help="always JIT-compile compiled criteria (default: for large grids when a C "
                         "compiler is present)")
     p.add_argument("--no-jit", dest="jit", action="store_false",
                    help="never JIT-compile (use CasADi's virtual machine)")
@@ -373,7 +374,7 @@ def run(args) -> int:
                 validate_pose({**pose, k: v}, model)
     base = dict(zip(eq.p_names, eq.parameter_vector(plan, params, pose), strict=True))
     grid.check(base)
-    closed = compile_problem(crit, eq).kind == "closed_form"
+    closed = compile_problem(crit, eq).compiled_kernels
     size = args.chunk_size or (COMPILED_CHUNK if closed else LOOP_CHUNK)
     muscles = tuple(model.muscles)
     counts: dict[str, int] = {}

@@ -10,6 +10,10 @@
     on certified active sets (minimum-norm tie-break included); the compiled problem uses it
     under ``backend="auto"`` and re-solves its uncertified cases with Clarabel.
 
+Both are the reference backends. The compiled, certified dual Newton solver of separable
+smooth criteria (:mod:`.dual_newton`) is not a registered backend: the compiled problem runs it
+first (``backend="auto"``) and re-solves the cases it does not certify with the reference one.
+
 Each backend declares its capabilities (objective classes and constraint kinds) and
 :meth:`Backend.check` raises :class:`~invstat.errors.OptionError` naming the fix before any
 solve. Native statuses map to the one vocabulary of :mod:`invstat.status`; multipliers come
@@ -23,6 +27,9 @@ from invstat.errors import OptionError
 from invstat.problem.backends.active_set import ActiveSetBackend, ActiveSetProblem
 from invstat.problem.backends.base import REGISTRY, Backend, Solution, ordered_blocks
 from invstat.problem.backends.clarabel import CLARABEL_SETTINGS, ClarabelBackend, ClarabelProblem
+from invstat.problem.backends.dual_newton import JIT_MIN_CASES as DUAL_NEWTON_JIT_MIN_CASES
+from invstat.problem.backends.dual_newton import DualNewton, DualNewtonKernel
+from invstat.problem.backends.dual_newton import not_applicable as dual_newton_not_applicable
 from invstat.problem.backends.ipopt import (
     IPOPT_OPTIONS,
     IPOPT_WARM_START,
@@ -36,6 +43,7 @@ __all__ = [
     "BACKENDS",
     "CLARABEL_SETTINGS",
     "CLARABEL_STATUS",
+    "DUAL_NEWTON_JIT_MIN_CASES",
     "IPOPT_OPTIONS",
     "IPOPT_STATUS",
     "IPOPT_WARM_START",
@@ -44,9 +52,12 @@ __all__ = [
     "Backend",
     "ClarabelBackend",
     "ClarabelProblem",
+    "DualNewton",
+    "DualNewtonKernel",
     "IpoptBackend",
     "IpoptProblem",
     "Solution",
+    "dual_newton_not_applicable",
     "get_backend",
     "nlp_constraint_rows",
     "ordered_blocks",
