@@ -22,12 +22,12 @@ from invstat.studies.bsso import run_bsso, single_displacements
 
 
 def one_criterion(model, name: str, n_random: int) -> tuple[int, int]:
-    """Run the study and the sweep's Jacobians under ``name``; (solves, Jacobian rows)."""
+    """Run the study and the sweep's Jacobians under ``name``; (solves, Jacobian entries)."""
     study = run_bsso(model, name, n_random=n_random, progress=False)
     keys = invstat.supported_plan_keys(invstat.load_model(model))
     plans = single_displacements(keys)[list(keys)]
-    J = invstat.jacobian_batch(model, name, plans, wrt=list(keys))
-    return len(study.cases) + len(study.combinations), len(J)
+    _, J = invstat.jacobian_batch(model, name, plans, wrt=list(keys))
+    return len(study.cases) + len(study.combinations), J.size
 
 
 def main(argv=None) -> int:
@@ -49,7 +49,7 @@ def main(argv=None) -> int:
         solves, rows = one_criterion(args.model, name, args.n_random)
         dt = time.perf_counter() - t
         total += dt
-        print(f"  {name:22s} {dt:7.3f} s   {solves} solves, {rows} Jacobian rows")
+        print(f"  {name:22s} {dt:7.3f} s   {solves} solves, {rows} Jacobian entries")
     print(f"every criterion ({len(names)}): {total:.2f} s (goal 1 s: "
           f"{'met' if total < 1.0 else 'not met'}, {total:.2f}x the goal); "
           f"first run with compilation {cold:.1f} s")
