@@ -7,7 +7,7 @@ For every criterion :func:`invstat.available_criteria` lists: the study of
 check on the 10 seeded and ``n_random`` random combinations) and the Jacobians of every muscle
 force with respect to every plan key the model supports at each of the 81 sweep cases
 (:func:`invstat.jacobian_batch`). One untimed run first builds and caches the compiled problems
-(JIT included); the timed run is the steady state of a session that runs studies repeatedly.
+(JIT included) for one loaded model; the timed run is the steady state of a session that runs studies repeatedly.
 Prints the time per criterion, the total and its ratio to the 1 s goal.
 """
 
@@ -24,7 +24,7 @@ from invstat.studies.bsso import run_bsso, single_displacements
 def one_criterion(model, name: str, n_random: int) -> tuple[int, int]:
     """Run the study and the sweep's Jacobians under ``name``; (solves, Jacobian entries)."""
     study = run_bsso(model, name, n_random=n_random, progress=False)
-    keys = invstat.supported_plan_keys(invstat.load_model(model))
+    keys = invstat.supported_plan_keys(model)
     plans = single_displacements(keys)[list(keys)]
     _, J = invstat.jacobian_batch(model, name, plans, wrt=list(keys))
     return len(study.cases) + len(study.combinations), J.size
@@ -35,18 +35,19 @@ def main(argv=None) -> int:
     ap.add_argument("--model", default="default")
     ap.add_argument("--n-random", type=int, default=1000)
     args = ap.parse_args(argv)
+    model = invstat.load_model(args.model)  # one Model object: its statics are built once
     names = list(invstat.available_criteria())
     warnings.simplefilter("ignore", invstat.InvstatWarning)
     t0 = time.perf_counter()
     for name in names:  # warm-up: compile and cache every problem
-        one_criterion(args.model, name, args.n_random)
+        one_criterion(model, name, args.n_random)
     cold = time.perf_counter() - t0
     total = 0.0
     print(f"BSSO study ({args.model}, {args.n_random} random combinations) and the sweep's "
           f"Jacobians, per criterion:")
     for name in names:
         t = time.perf_counter()
-        solves, rows = one_criterion(args.model, name, args.n_random)
+        solves, rows = one_criterion(model, name, args.n_random)
         dt = time.perf_counter() - t
         total += dt
         print(f"  {name:22s} {dt:7.3f} s   {solves} solves, {rows} Jacobian entries")
