@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import casadi as ca
 
-from invstat import OptimisationCriterion, Option, StrOptions
+from invstat import OptimisationCriterion, Option, SeparableCost, StrOptions
 
 
 class MinEnergy(OptimisationCriterion):
@@ -26,11 +26,18 @@ class MinEnergy(OptimisationCriterion):
                doc="muscles without a stiffness: carry no force (slack) or refuse the model"),
     )
 
+    def separable(self, b):
+        _, slack = b.springs(slack_allowed=self.params["without_stiffness"] == "slack")
+        if slack:  # muscles without a stiffness are held at zero by a constraint: objective()
+            return None
+        return SeparableCost.power(1 / (2 * b.stiffness), 2)
+
     def objective(self, b):
         stiff, slack = b.springs(slack_allowed=self.params["without_stiffness"] == "slack")
-        if slack:
-            names = list(b.eq.model.muscles)
-            b.add("zero", ca.vertcat(*[b.F[i] for i in slack]), "slack",
-                  tuple(names[i] for i in slack))
+        if not slack:
+            return super().objective(b)
+        names = list(b.eq.model.muscles)
+        b.add("zero", ca.vertcat(*[b.F[i] for i in slack]), "slack",
+              tuple(names[i] for i in slack))
         c = b.eq.stiffness
         return ca.sum1(ca.vertcat(*[b.F[i] ** 2 / (2 * c[i]) for i in stiff]))

@@ -332,11 +332,8 @@ def central_difference(model, name, plan, key, h, options=None) -> np.ndarray:
     for sign in (1.0, -1.0):
         p = p0.copy()
         p[j] += sign * h
-        values = dict(zip(eq.p_names, p, strict=True))
-        # the pose entries (open, glide, gape) stay at their defaults: not differentiated here
-        assert key in invstat.PLAN_KEYS or "." in key
-        res = invstat.solve(model, name, plan={k: values[k] for k in invstat.PLAN_KEYS},
-                            params={k: v for k, v in values.items() if "." in k},
+        plan_, pose, params = eq.split(p)
+        res = invstat.solve(model, name, plan=plan_, pose=pose, params=params,
                             options=options)
         out.append(res.x)
     return (out[0] - out[1]) / (2 * h)

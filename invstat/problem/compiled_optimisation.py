@@ -41,6 +41,15 @@ minimum-norm tie-break and ``nonunique`` flag included; the force ranges in ``so
 only), the others by the reference backend as above. Whatever the route, the tie-break of
 such an objective is the exact one
 (:class:`~invstat.problem.uniqueness.ExactTieBreak`).
+
+**The compiled dual Newton solver.** With ``backend="auto"``, a criterion with separable muscle
+costs (:meth:`invstat.Criterion.separable`) and the reactions eliminated is solved by the
+dual Newton solver (:mod:`invstat.problem.backends.dual_newton`): one JIT-compiled, mapped
+CasADi function gives the forces, multipliers, certificate and (with ``wrt``) Jacobians of
+every case; :meth:`solve` evaluates the same algorithm for its one case. A case it certifies
+is the answer (solver ``"dual_newton"``); any other case is solved by the reference backend
+exactly as above (:meth:`solve` and the batch alike; ``CaseResults.fallback`` counts them).
+``backend="clarabel"`` or ``"ipopt"`` force the reference backend.
 """
 
 from __future__ import annotations
@@ -53,15 +62,19 @@ from typing import Any
 import casadi as ca
 import numpy as np
 
+import invstat.statics.checks as checks
 from invstat import status as st
 from invstat import tolerances as tol
 from invstat.errors import InvstatError, InvstatWarning
 from invstat.problem.backends import (
+    DUAL_NEWTON_JIT_MIN_CASES,
     IPOPT_WARM_START,
     ActiveSetProblem,
     ClarabelProblem,
+    DualNewton,
     IpoptProblem,
     Solution,
+    dual_newton_not_applicable,
     get_backend,
     select_backend,
 )
@@ -113,6 +126,11 @@ class CompiledOptimisation(CompiledProblem):
     functions : KKTFunctions
     tie_break_enabled : bool
         ``tie_break="min_norm"`` and a conic problem.
+    dual_newton : DualNewton or None
+        The compiled, certified solver (``backend="auto"``, separable costs, reactions
+        eliminated); None otherwise.
+    dual_newton_reason : str
+        Why it is None (empty when it is not).
     """
 
     kind = "optimisation"
@@ -126,7 +144,7 @@ class CompiledOptimisation(CompiledProblem):
         self.functions = KKTFunctions(form)
         self.tie_break_enabled = (criterion.params.get("tie_break", "min_norm") == "min_norm"
                                   and form.conic)
-        # -- the compiled LP solver (issue 15): exact tie-break for every route of a linear
+        # -- the compiled LP solver: exact tie-break for every route of a linear
         # formulation; under backend="auto" it solves first and Clarabel takes what it does
         # not certify
         self.exact_tie_break: ExactTieBreak | None = None
@@ -140,6 +158,24 @@ class CompiledOptimisation(CompiledProblem):
         self._tie: TieBreakStage | None = None
         self._warm: IpoptProblem | None = None
         self._residual: ca.Function | None = None
+        self.dual_newton: DualNewton | None = None
+        self.dual_newton_reason = ("backend forced by the option backend"
+                                   if criterion.params.get("backend", "auto") != "auto"
+                                   else (dual_newton_not_applicable(form)
+                                         or ("" if eq.k else "no equilibrium rows to solve")))
+        if not self.dual_newton_reason:
+            self.dual_newton = DualNewton(form, eq, int(criterion.params.get("newton_steps",
+                                                                             12)))
+
+    @property
+    def compiled_kernels(self) -> bool:
+        """True when batches run a compiled (JIT-able, mapped) solver: the dual Newton one."""
+        return self.dual_newton is not None
+
+    @property
+    def jit_min_cases(self) -> int | None:
+        # compiling the dual Newton kernel takes 1-4 s; the virtual machine does ~10 us/case
+        return DUAL_NEWTON_JIT_MIN_CASES if self.dual_newton is not None else None
 
     # -- pieces ----------------------------------------------------------------------------
     @property
@@ -174,6 +210,17 @@ class CompiledOptimisation(CompiledProblem):
         return replace(res, solve_time=time.perf_counter() - t0)
 
     def _solve(self, p: np.ndarray) -> Result:
+        if self.dual_newton is not None:
+            t0 = time.perf_counter()
+            out = self.dual_newton.solve_all(p)
+            if out["certified"]:
+                sol = self.dual_newton_solution(out, time.perf_counter() - t0)
+                return self.result_from_solution(p, sol)
+            res = self.solve_reference(p)
+            return replace(res, info={**res.info, "dual_newton": (
+                f"not certified (KKT residual {float(out['kkt']):.1e}, equilibrium residual "
+                f"{float(out['residual']):.1e}, or a degenerate or near-changing active set); "
+                f"solved by the reference backend {self.backend}")})
         if self.compiled_lp is not None:
             with self._lock:
                 face, refs = self.compiled_lp.solve_faces(p[:, None])
@@ -232,6 +279,16 @@ class CompiledOptimisation(CompiledProblem):
             kkt_residual=self.compiled_lp.kkt_residual(p, x, y),
             variables=dict(zip(form.variable_names, x.tolist(), strict=True)),
             multipliers=form.split_multipliers(y), tie_break=tie)
+
+    def dual_newton_solution(self, out: dict, seconds: float) -> Solution:
+        """The :class:`~invstat.problem.backends.Solution` of one certified case of the dual
+        Newton solver (``out``: one row of its outputs)."""
+        assert self.dual_newton is not None
+        return Solution(x=np.asarray(out["forces"], float), status="optimal",
+                        native_status="certified", fun=float(out["fun"]),
+                        nit=self.dual_newton.steps, solve_time=seconds,
+                        kkt_residual=float(out["kkt"]), solver="dual_newton",
+                        multipliers=np.asarray(out["multipliers"], float))
 
     def polish(self, p, x) -> Polished | None:
         """The verified KKT point of the active set of ``x`` (:func:`invstat.problem.kkt.
@@ -312,7 +369,8 @@ class CompiledOptimisation(CompiledProblem):
                     free = [m for m, a, b in zip(eq.model.muscles, lo, hi, strict=True)
                             if b - a > tol.NONUNIQUE_RTOL * scale]
                     message += st.message("nonunique", free=", ".join(free))
-        elif self.tie_break_enabled and self.may_be_nonunique(p, x, y):
+        elif (self.tie_break_enabled and sol.solver != "dual_newton"
+              and self.may_be_nonunique(p, x, y)):  # a certified dual Newton optimum is unique
             with self._lock:
                 s2, lo, hi = self.tie_break_stage.solve(p, x, fun1)
             if st.has_solution(s2.status):
@@ -400,6 +458,8 @@ class CompiledOptimisation(CompiledProblem):
     def solve_many(self, chunk: CaseChunk, *, wrt: tuple[str, ...] = (), jit: bool = False,
                    threads: int = 1, diagnostics: bool = True,
                    reactions: bool = False) -> CaseResults:
+        if self.dual_newton is not None:
+            return self._solve_compiled(chunk, tuple(wrt), jit, threads)
         rejected = self.screen(chunk)
         keep = np.setdiff1d(np.arange(chunk.n_cases),
                             np.fromiter(rejected, np.intp, len(rejected)))
@@ -504,34 +564,43 @@ class CompiledOptimisation(CompiledProblem):
         for i in np.flatnonzero(nonunique):
             message[i] += st.message("nonunique_batch")
         codes = np.full(c, st.codes(["optimal"])[0], np.int8)
-        for i in np.flatnonzero(fallback):
+        rows = np.flatnonzero(fallback)
+        self._one_at_a_time(P[:, rows], rows, F=F, X=X, Y=Y, residual=residual,
+                            status=codes, nit=nit, message=message, nonunique=nonunique,
+                            tie_break=tie)
+        return CaseResults(forces=F, status=codes, residual=residual, nit=nit,
+                           nonunique=nonunique, message=message,
+                           method=f"batch_{solver}", variables=X, multipliers=Y,
+                           tie_break=tie, fallback=int(fallback.sum()))
+
+    def _one_at_a_time(self, P: np.ndarray, rows, *, F, X, Y, residual, status, nit, message,
+                       nonunique, tie_break) -> None:
+        """Re-solve the cases ``rows`` (their parameter vectors: the columns of ``P``) with
+        :meth:`solve` and write its answers into the batch's arrays (in place): the reference
+        path of the batch."""
+        form = self.form
+        for j, i in enumerate(rows):
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore", InvstatWarning)
                 try:
-                    res = self.solve(P[:, i].copy())
+                    res = self.solve(np.array(P[:, j], float))
                 except InvstatError as exc:
-                    F[i] = np.nan
+                    F[i] = X[i] = Y[i] = np.nan
                     residual[i] = np.nan
-                    nonunique[i] = False
-                    codes[i] = st.codes([st.status_of_error(exc)])[0]
+                    nit[i] = 0
+                    nonunique[i] = tie_break[i] = False
+                    status[i] = st.codes([st.status_of_error(exc)])[0]
                     message[i] = st.error_message(exc)
-                    X[i] = np.nan
-                    Y[i] = np.nan
-                    tie[i] = False
                     continue
             F[i] = res.x
             residual[i] = res.residual
-            codes[i] = st.codes([res.status])[0]
+            status[i] = st.codes([res.status])[0]
             nit[i] = res.nit
             message[i] = res.message
             nonunique[i] = res.nonunique
             X[i] = res.decision_vector if res.variables else np.nan
             Y[i] = (form.stack_multipliers(res.multipliers) if res.multipliers else np.nan)
-            tie[i] = res.tie_break is not None
-        return CaseResults(forces=F, status=codes, residual=residual, nit=nit,
-                           nonunique=nonunique, message=message,
-                           method=f"batch_{solver}", variables=X, multipliers=Y,
-                           tie_break=tie, fallback=int(fallback.sum()))
+            tie_break[i] = res.tie_break is not None
 
     def _chunk_residuals(self, chunk: CaseChunk, cols, F, X, jit: bool,
                          threads: int) -> np.ndarray:
@@ -570,3 +639,47 @@ class CompiledOptimisation(CompiledProblem):
             args = [P, F.T, X[:, self.form.reaction_index].T]
         return np.asarray(fn.map(c)(*args) if c > 1 else fn(*[a[:, 0] for a in args]),
                           float).ravel()
+
+    def _solve_compiled(self, chunk: CaseChunk, wrt: tuple[str, ...], jit: bool,
+                        threads: int) -> CaseResults:
+        """The dual Newton kernel for every case of ``chunk`` (the screen in the same call,
+        flagged cases checked exactly), the reference path (:meth:`solve`) for the cases it
+        does not certify."""
+        assert self.dual_newton is not None
+        form, c = self.form, chunk.n_cases
+        kern = self.dual_newton.kernel(chunk.names, chunk.base, wrt, jit)
+        res = kern(chunk.X, threads)
+        suspect = np.flatnonzero(~(res["screen"] == 0.0))
+        rejected = {}
+        if suspect.size:
+            found = checks.reject(self.eq, chunk.subset(suspect).P, np.ones(suspect.size, bool))
+            rejected = {int(suspect[j]): v for j, v in found.items()}
+        ok = res["certified"].copy()
+        ok[list(rejected)] = True  # no fallback: rejected below
+        F = reported_forces(form, res["forces"])
+        X = res["forces"].copy()
+        Y = res["multipliers"].copy()
+        residual = res["residual"].copy()
+        nit = np.full(c, self.dual_newton.steps, np.int32)
+        codes = np.full(c, st.codes(["optimal"])[0], np.int8)
+        message = [st.message("optimal", objective_class=form.objective_class,
+                              solver="dual_newton")] * c
+        nonunique = np.zeros(c, bool)
+        tie = np.zeros(c, bool)
+        J = res.get("jacobian")
+        pending = np.zeros(c, bool) if wrt else None
+        fallback = np.flatnonzero(~ok)
+        if fallback.size:
+            self._one_at_a_time(chunk.subset(fallback).P, fallback, F=F, X=X, Y=Y,
+                                residual=residual, status=codes, nit=nit, message=message,
+                                nonunique=nonunique, tie_break=tie)
+            if J is not None and pending is not None:
+                J[fallback] = np.nan
+                pending[fallback] = True  # the reference derivatives of these solutions decide
+        out = CaseResults(forces=F, status=codes, residual=residual, nit=nit,
+                          nonunique=nonunique, message=message,
+                          method="jit_dual_newton" if kern.jit else "dual_newton",
+                          variables=X, multipliers=Y, tie_break=tie, jacobian=J,
+                          jacobian_pending=pending, fallback=int(fallback.size))
+        out.reject(rejected)
+        return out
