@@ -197,12 +197,15 @@ def test_batch_jacobians_equal_sensitivity_and_differences():
 
 
 def test_batch_jacobians_ties():
-    """Ties: the mirrored levers (the minimum-norm split of each tied pair, kept by the bite
-    magnitude and a pair's common pcsa... and split by one muscle's moment arm: NaN) and the
-    zero-reaction optimum: batch equals sensitivity, finite entries checked against central
+    """Ties: the muscle split in two heads (the minimum-norm split, kept by the bite magnitude,
+    split by moving one head's insertion: NaN, as sensitivity reports it) and the
+    zero-reaction optimum (a two-dimensional optimal set, kept by the bite's magnitude and
+    position): batch equals sensitivity; the finite entries at the base bite equal central
     differences of the minimum-norm forces."""
-    for model, wrt in ((duplicated_model(), ["loads.bite.magnitude", "muscles.head1.insertion.y"]),
-                       (tied_model(), ["loads.bite.magnitude", "loads.bite.point.y"])):
+    for model, wrt, split in ((duplicated_model(),
+                               ["loads.bite.magnitude", "muscles.head1.insertion.y"], True),
+                              (tied_model(), ["loads.bite.magnitude", "loads.bite.point.y"],
+                               False)):
         X = np.array([[0.9], [1.0], [1.1]]) * model.loads["bite"].magnitude
         _, J = invstat.jacobian_batch(model, NAME, X, keys=["loads.bite.magnitude"], wrt=wrt)
         n = len(model.muscles)
@@ -215,3 +218,10 @@ def test_batch_jacobians_ties():
             np.testing.assert_allclose(J[i], Js, rtol=0, atol=1e-10 * np.nanmax(np.abs(Js)),
                                        equal_nan=True)
         assert np.isfinite(J[:, :, 0]).all()  # the bite magnitude keeps every tie
+        assert np.isnan(J[:, :, 1]).any() == split
+        for j, key in enumerate(wrt):
+            if np.isnan(J[1][:, j]).any():
+                continue
+            fd = central_difference(model, NAME, {}, key, 1e-4)
+            np.testing.assert_allclose(J[1][:, j], fd, rtol=1e-6,
+                                       atol=1e-6 * max(1.0, float(np.max(np.abs(fd)))))
