@@ -22,10 +22,8 @@ multipliers of any optimal dual (complementary slackness), and the reported poin
 **minimum-norm tie-break**: the unique minimiser of ``|F|^2`` over ``O``, the solution of
 ``minimise |F|^2  s.t.  E x + e = 0, C_S x + c_S = 0, C_W x + c_W = 0`` (a null-space solve).
 Where ``O`` is one point (the usual vertex) this *is* that vertex. No row is relaxed. The cases
-that share a guess are solved together: for a vertex (``[E; C_S]`` square) the bound rows of
-``S`` (``F_i = 0``, ``F_i = Fmax_i``) pin their variables and one small QR solves the rest
-(:meth:`ActiveSetProblem._pinned_solve`), else one complete QR of ``[E; C_S; C_W]^T`` (its
-range and null space) and a triangular inverse.
+that share a guess are solved together: one batched inverse of ``[E; C_S]`` for a vertex, else
+one complete QR of ``[E; C_S; C_W]^T`` (its range and null space) and a triangular inverse.
 
 **Quadratic objectives** ``1/2 x^T H x + q^T x`` (``H`` PSD; :func:`eligible` takes those whose
 Hessian is structurally zero in the forces, the LP family's ``min_joint_reaction``): every
@@ -238,6 +236,8 @@ class FaceSolutions:
     W: np.ndarray
     violated: np.ndarray
     negative: np.ndarray
+    #: (c, nx, nx) inverse of ``[E; C_S]`` where the evaluation took the LP vertex path
+    inverse: np.ndarray | None = None
     #: ``(Q1, R1^{-1}, Q2)`` of ``[E; C_S; C_W]^T`` (:func:`_qr`) on the general path of an LP,
     #: ``(Q, R^{-1}, N, H_r^{-1})`` of :meth:`ActiveSetProblem._pinned_solve`
     factors: tuple | None = None
@@ -510,7 +510,11 @@ class ActiveSetProblem:
         ns, r = ne + si.size, ne + si.size + wi.size
         if r > nx or g == 0:
             return out
-        if not wi.size and (d.H is not None or ns == nx):
+        if ns == nx and not wi.size and d.H is None:
+            vertex = self._vertex(d, si, out)
+            if vertex is not None:
+                return vertex
+        if d.H is not None and not wi.size:
             return self._pinned_solve(d, si, out)
         return self._evaluate_general(d, S, W)
 
@@ -577,9 +581,8 @@ class ActiveSetProblem:
         return sb, pinned, sg, free
 
     def _pinned_solve(self, d: LPData, si: np.ndarray, out: FaceSolutions) -> FaceSolutions:
-        """:meth:`evaluate` without ``W`` rows of a vertex of an LP (``[E; C_S]`` square) or
-        of a quadratic objective, by the null-space method, where the reduced Hessian is
-        regular (every eigenvalue above ``HESS_RTOL`` of
+        """:meth:`evaluate` of a quadratic objective without ``W`` rows by the null-space
+        method, where the reduced Hessian is regular (every eigenvalue above ``HESS_RTOL`` of
         the Hessian's scale: the rank rule of :meth:`_evaluate_qp`, so the optimum is unique,
         no tie); the other cases (a tie) go through the general path.
 
@@ -607,7 +610,7 @@ class ActiveSetProblem:
         xf = _mv(Q1, _tri_solve(R1, b, transpose=True))
         nn1 = N1.shape[2]
         if nn1:
-            assert H is not None  # (an LP comes here at a vertex only: nn1 = 0)
+            assert H is not None
             Hff = H[:, free][:, :, free]
             Hr = _mtm(N1, np.matmul(Hff, N1))
             Hr = 0.5 * (Hr + np.swapaxes(Hr, 1, 2))
@@ -779,6 +782,26 @@ class ActiveSetProblem:
         out.nonunique = nonunique & ok
         out.violated = violated
         out.negative = negative
+        return out
+
+    def _vertex(self, d: LPData, si: np.ndarray, out: FaceSolutions) -> FaceSolutions | None:
+        """:meth:`evaluate` of an LP where ``[E; C_S]`` is square (a vertex, no tie): one
+        batched inverse (None if one of the matrices is exactly singular: the general path
+        decides). (Pinning the bound rows first, as :meth:`_pinned_solve` does for a QP, is
+        slower here: ``min_max_activation``'s active rows are mostly epigraph rows.)"""
+        A = np.concatenate([d.E, d.C[:, si, :]], axis=1)
+        try:
+            Ainv = np.linalg.inv(A)
+        except np.linalg.LinAlgError:
+            return None
+        b = -np.concatenate([d.e, d.c[:, si]], axis=1)
+        x = _mv(Ainv, b)
+        lam = _mtv(Ainv, d.q)
+        cond = (np.max(np.sum(np.abs(A), axis=1), axis=1)
+                * np.max(np.sum(np.abs(Ainv), axis=1), axis=1))
+        self._certify(d, A, x, lam, d.q, np.max(np.abs(d.q), axis=1), si,
+                      cond * RANK_RTOL < 1.0, out)
+        out.inverse = Ainv
         return out
 
     def _certify(self, d: LPData, AS, x, lam, grad, gscale, si, ok, out: FaceSolutions) -> None:
@@ -1071,8 +1094,8 @@ class ActiveSetProblem:
         rhs2 = -np.concatenate([de_s.vector() + dE_s.times(x), dcx[:, si],
                                 dcx[:, wi]], axis=1)
         if r == nx and not res.tied.any():  # a vertex: A dx = db - dA x
-            if res.factors is not None and len(res.factors) == 4:  # (_pinned_solve)
-                return self._pinned_jacobian(dg, res.factors, si, rhs2, None), ok
+            if res.inverse is not None:
+                return np.matmul(res.inverse, rhs2), ok
             Asafe = np.where(ok[:, None, None], A, np.eye(nx)[None])
             return np.linalg.solve(Asafe, rhs2), ok
         Dx = np.zeros_like(x)
@@ -1325,5 +1348,6 @@ def _fill(out: FaceSolutions, ok, x, lam, si, ne: int, m: int) -> None:
 def _rows(res: FaceSolutions, mask: np.ndarray) -> FaceSolutions:
     out = FaceSolutions(**{k: getattr(res, k)[mask] for k in (
         "x", "y", "z", "certified", "tied", "nonunique", "S", "W", "violated", "negative")})
+    out.inverse = None if res.inverse is None else res.inverse[mask]
     out.factors = None if res.factors is None else tuple(f[mask] for f in res.factors)
     return out
