@@ -1,6 +1,6 @@
 """The compiled LP solver (``active_set`` backend) against the reference backend, the exact
 minimum-norm tie-break against an independent scipy/HiGHS computation, the fallback of the
-cases it does not certify, and the batch Jacobians of the LP criteria.
+cases it does not certify, and the batch Jacobians of the LP-family criteria.
 
 "Compiled equals exact": for ``min_force``, ``min_max_activation`` and ``min_joint_reaction``
 (a QP whose Hessian is zero in the forces; with and without upper bounds), on generated
@@ -339,13 +339,13 @@ def central_difference(model, name, plan, key, h, options=None) -> np.ndarray:
     return (out[0] - out[1]) / (2 * h)
 
 
-@pytest.mark.parametrize("name", LP)
+@pytest.mark.parametrize("name", CRITERIA)
 def test_batch_jacobians_equal_sensitivity_and_differences(name):
-    """jacobian_batch of the LP criteria (the compiled solver's implicit differentiation on
-    the certified row sets) on a dtr x drot grid of the default model: equal to
-    invstat.sensitivity case by case (NaN where the parameter splits a tie, as sensitivity
-    reports it) and to central finite differences; and computed by the batched path (every
-    case regular)."""
+    """jacobian_batch of the LP-family criteria (min_joint_reaction included; the compiled
+    solver's implicit differentiation on the certified row sets) on a dtr x drot grid of the
+    default model: equal to invstat.sensitivity case by case (NaN where the parameter splits
+    a tie, as sensitivity reports it) and to central finite differences; and computed by the
+    batched path (every case regular)."""
     model = invstat.load_model("default")
     X = np.array([[dtr, drot] for dtr in (-7.0, -1.0, 4.0) for drot in (-3.0, 2.5)])
     _, J = invstat.jacobian_batch(model, name, X, keys=["dtr", "drot"], wrt=JAC_WRT)

@@ -1,10 +1,11 @@
 """The compiled active-set solver on the QP of the LP family, ``min_joint_reaction``
 (``sum_k |R_k|^2``, Hessian zero in the muscle forces): the exact minimum-norm tie-break against
 an independent HiGHS computation, the fallback of cases built to fail the certificate, the
-batch Jacobians against :func:`invstat.sensitivity` and central differences.
+batch Jacobians of ties against :func:`invstat.sensitivity` and central differences.
 
-(Compiled equals the reference backend on generated models and on the 81-case BSSO sweep:
-tests/test_compiled_lp.py, whose checks cover all three LP-family criteria.)
+(Compiled equals the reference backend on generated models and on the 81-case BSSO sweep, and
+the batch Jacobians on the default model: tests/test_compiled_lp.py, whose checks cover all
+three LP-family criteria.)
 """
 
 from __future__ import annotations
@@ -13,11 +14,10 @@ import highspy
 import numpy as np
 import pytest
 from problems import hinge_dict, vertical_muscle
-from test_compiled_lp import JAC_WRT, assert_fallback, central_difference, problem
+from test_compiled_lp import assert_fallback, central_difference, problem
 
 import invstat
 from invstat.problem.backends import ActiveSetProblem
-from invstat.problem.cases import CaseChunk
 
 NAME = "min_joint_reaction"
 TIE_RTOL = 1e-10
@@ -163,37 +163,6 @@ def test_fallback_counted_and_equal_to_reference():
     arms = np.array([29.0, 30 * (1 - 1e-7), 30.0, 30 * (1 + 1e-7), 31.0, 30 * (1 - 3e-7), 25.0])
     built_to_fail = np.array([False, True, False, False, False, True, False])
     assert_fallback(model, NAME, key, arms, built_to_fail)
-
-
-def test_batch_jacobians_equal_sensitivity_and_differences():
-    """jacobian_batch of min_joint_reaction on a dtr x drot grid of the default model: the
-    compiled solver's implicit differentiation (every case regular), equal to
-    invstat.sensitivity case by case and to central finite differences."""
-    model = invstat.load_model("default")
-    X = np.array([[dtr, drot] for dtr in (-7.0, -1.0, 4.0) for drot in (-3.0, 2.5)])
-    _, J = invstat.jacobian_batch(model, NAME, X, keys=["dtr", "drot"], wrt=JAC_WRT)
-    n = len(model.muscles)
-    J = J.to_numpy().reshape(len(X), n, len(JAC_WRT))
-    cp, eq = problem(model, NAME)
-    lp = cp.compiled_lp
-    assert lp is not None
-    names = ("dtr", "drot")
-    chunk = CaseChunk(tuple(eq.index(k) for k in names), names, eq.parameter_vector(), X)
-    res = cp.solve_many(chunk)
-    _, regular = lp.jacobians(chunk.P, res.variables, res.multipliers,
-                              [eq.index(w) for w in JAC_WRT])
-    assert regular.all()
-    assert np.isfinite(J).all()
-    for i, (dtr, drot) in enumerate(X):
-        plan = {"dtr": float(dtr), "drot": float(drot)}
-        s = invstat.sensitivity(model, NAME, plan=plan, params=JAC_WRT)
-        Js = np.asarray(s.jacobian).reshape(n, len(JAC_WRT))
-        np.testing.assert_allclose(J[i], Js, rtol=0, atol=1e-10 * np.max(np.abs(Js)))
-        for j, key in enumerate(JAC_WRT):
-            h = 1e-3 if key.startswith("loads") else 1e-5
-            fd = central_difference(model, NAME, plan, key, h)
-            np.testing.assert_allclose(J[i][:, j], fd, rtol=1e-6,
-                                       atol=1e-6 * max(1.0, float(np.max(np.abs(fd)))))
 
 
 def test_batch_jacobians_ties():
