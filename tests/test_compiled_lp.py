@@ -1,9 +1,9 @@
 """The compiled LP solver (``active_set`` backend) against the reference backend, the exact
 minimum-norm tie-break against an independent scipy/HiGHS computation, the fallback of the
-cases it does not certify, and the batch Jacobians of the LP criteria.
+cases it does not certify, and the batch Jacobians of the LP-family criteria.
 
-"Compiled equals exact": for ``min_force``, ``min_max_activation`` (with and without upper
-bounds) and ``min_joint_reaction`` (a QP: the reference backend on both routes), on generated
+"Compiled equals exact": for ``min_force``, ``min_max_activation`` and ``min_joint_reaction``
+(a QP whose Hessian is zero in the forces; with and without upper bounds), on generated
 hinge models (hypothesis: the generator of tests/test_properties.py, plus mirrored muscle pairs,
 which tie exactly, and a muscle whose line meets the hinge axis) and on the 81-case BSSO
 sweep, the default route (``backend="auto"``) and the reference (``backend="clarabel"``) give
@@ -11,7 +11,10 @@ the same status, ``nonunique`` flag and tie-break outcome; the forces agree to 1
 largest wherever the reference's own KKT residual (the one residual rule,
 :meth:`ActiveSetProblem.kkt_residual`) is below 1e-10, and elsewhere the compiled answer has
 the smaller KKT residual and an objective no larger (the cases are named in :data:`NOT_TIGHT`
-and printed with ``-s``).
+and printed with ``-s``). For the QP the same holds where its residual is below 1e-10 and its
+forces still differ by more than 1e-9 (a flat objective along the optimal set:
+:data:`ILL_CONDITIONED`, printed too). The QP's own tie-break, fallback and Jacobian tests:
+tests/test_compiled_qp.py.
 """
 
 from __future__ import annotations
@@ -43,6 +46,11 @@ TIE_RTOL = 1e-10
 #: Cases where the reference's own KKT residual is above KKT_TIGHT: (label, criterion,
 #: reference residual, compiled residual).
 NOT_TIGHT: list[tuple[str, str, float, float]] = []
+#: Cases of the QP (min_joint_reaction) where the reference's KKT residual is below KKT_TIGHT
+#: and yet its forces are more than FORCE_RTOL from the compiled (exact) ones: a quadratic
+#: objective flat along the optimal set turns a small residual into a larger error in F
+#: (label, reference residual, compiled residual, relative force difference).
+ILL_CONDITIONED: list[tuple[str, float, float, float]] = []
 #: Cases the compiled solver did not certify (the reference backend answered).
 FALLBACKS: list[str] = []
 
@@ -83,20 +91,20 @@ def assert_same(model, name, options, *, plan=None, params=None, label="") -> No
     if not auto.has_solution:
         return
     scale = max(float(np.max(np.abs(ref.x))), 1.0)
-    if lp_of(cp) is None:  # min_joint_reaction: the reference backend on both routes
-        assert auto.solver == ref.solver == "clarabel"
-        np.testing.assert_array_equal(auto.x, ref.x)
-        return
     if auto.solver == "clarabel":  # not certified: the reference's answer (the fallback)
         FALLBACKS.append(where)
         np.testing.assert_allclose(auto.x, ref.x, rtol=0, atol=1e-12 * scale)
         return
     assert auto.solver == "active_set"
     r_ref, r_auto = kkt(cp, p, ref), kkt(cp, p, auto)
-    if r_ref < KKT_TIGHT:
-        assert np.max(np.abs(auto.x - ref.x)) <= FORCE_RTOL * scale, (where, auto.x, ref.x)
+    diff = float(np.max(np.abs(auto.x - ref.x)))
+    if r_ref < KKT_TIGHT and (diff <= FORCE_RTOL * scale or cp.form.objective_class == "linear"):
+        assert diff <= FORCE_RTOL * scale, (where, auto.x, ref.x)
     else:
-        NOT_TIGHT.append((where, name, r_ref, r_auto))
+        if r_ref < KKT_TIGHT:
+            ILL_CONDITIONED.append((where, r_ref, r_auto, diff / scale))
+        else:
+            NOT_TIGHT.append((where, name, r_ref, r_auto))
         assert r_auto < r_ref, (where, r_auto, r_ref)
         assert auto.fun <= ref.fun + 1e-12 * (1.0 + abs(ref.fun)), (where, auto.fun, ref.fun)
         assert np.max(np.abs(auto.x - ref.x)) <= 1e-5 * scale, where
@@ -142,7 +150,7 @@ def test_compiled_equals_reference_bsso_sweep():
     model = invstat.load_model("default")
     plans = sweep_plans()
     assert len(plans) == 81
-    for name in LP:
+    for name in CRITERIA:
         for options in OPTIONS:
             for i, row in plans.iterrows():
                 assert_same(model, name, options, plan={k: float(v) for k, v in row.items()},
@@ -150,6 +158,9 @@ def test_compiled_equals_reference_bsso_sweep():
     for where, _name, r_ref, r_auto in NOT_TIGHT:
         print(f"reference KKT residual {r_ref:.1e} > {KKT_TIGHT:g} (compiled {r_auto:.1e}): "
               f"{where}")
+    for where, r_ref, r_auto, rel in ILL_CONDITIONED:
+        print(f"reference KKT residual {r_ref:.1e} < {KKT_TIGHT:g} but forces {rel:.1e} from "
+              f"the compiled (residual {r_auto:.1e}, objective no larger): {where}")
 
 
 def test_batch_equals_solve_and_reference_batch_bsso():
@@ -157,7 +168,7 @@ def test_batch_equals_solve_and_reference_batch_bsso():
     and the same statuses, flags and forces as the reference backend's batch."""
     model = invstat.load_model("default")
     plans = sweep_plans()
-    for name in LP:
+    for name in CRITERIA:
         cp, eq = problem(model, name)
         ref_cp, _ = problem(model, name, backend="clarabel")
         names = tuple(plans.columns)
@@ -178,11 +189,15 @@ def test_batch_equals_solve_and_reference_batch_bsso():
                 1.0, float(np.max(one.x))))
             assert bool(out.nonunique[i]) == one.nonunique
             scale = max(float(np.max(ref.forces[i])), 1.0)
-            if lp.kkt_residual(p, ref.variables[i], ref.multipliers[i]) < KKT_TIGHT:
-                assert np.max(np.abs(out.forces[i] - ref.forces[i])) <= FORCE_RTOL * scale
-            else:
-                assert (lp.kkt_residual(p, out.variables[i], out.multipliers[i])
-                        < lp.kkt_residual(p, ref.variables[i], ref.multipliers[i]))
+            diff = np.max(np.abs(out.forces[i] - ref.forces[i]))
+            r_ref = lp.kkt_residual(p, ref.variables[i], ref.multipliers[i])
+            if r_ref < KKT_TIGHT and (diff <= FORCE_RTOL * scale or name in LP):
+                assert diff <= FORCE_RTOL * scale
+            else:  # (min_joint_reaction: ILL_CONDITIONED above)
+                assert lp.kkt_residual(p, out.variables[i], out.multipliers[i]) < r_ref
+                f_out = cp.objective(out.variables[i], p)
+                f_ref = cp.objective(ref.variables[i], p)
+                assert f_out <= f_ref + 1e-12 * (1.0 + abs(f_ref)), (i, f_out, f_ref)
 
 
 # -- the exact tie-break against scipy/HiGHS --------------------------------------------------
@@ -276,17 +291,22 @@ def test_fallback_counted_and_equal_to_reference():
     key = "muscles.m1.insertion.y"
     arms = np.array([30.0, 30.0 * (1 + 1e-7), 31.0, 30.0 * (1 - 2e-7), 29.0, 30.0])
     built_to_fail = np.array([False, True, False, True, False, False])
-    cp, eq = problem(model, "min_force")
-    ref_cp, _ = problem(model, "min_force", backend="clarabel")
-    base = eq.parameter_vector()
-    chunk = CaseChunk((eq.index(key),), (key,), base, arms[:, None])
+    assert_fallback(model, "min_force", key, arms, built_to_fail)
+
+
+def assert_fallback(model, name, key, values, built_to_fail) -> None:
+    """The batch of ``values`` of the parameter ``key``: ``CaseResults.fallback`` counts the
+    cases ``built_to_fail``, whose answers are the reference backend's (as solve() gives
+    them); the others are certified by the compiled solver."""
+    cp, eq = problem(model, name)
+    ref_cp, _ = problem(model, name, backend="clarabel")
+    chunk = CaseChunk((eq.index(key),), (key,), eq.parameter_vector(), values[:, None])
     out = cp.solve_many(chunk)
     assert out.fallback == int(built_to_fail.sum())
     assert out.method == "batch_active_set"
-    for i in range(arms.size):
-        p = chunk.parameters(i)
-        one = invstat.solve(model, "min_force", params={key: float(arms[i])})
-        ref = ref_cp.solve(p)
+    for i in range(values.size):
+        one = invstat.solve(model, name, params={key: float(values[i])})
+        ref = ref_cp.solve(chunk.parameters(i))
         np.testing.assert_array_equal(out.forces[i], one.x)
         if built_to_fail[i]:
             assert one.solver == "clarabel"
@@ -294,7 +314,9 @@ def test_fallback_counted_and_equal_to_reference():
             assert one.status == ref.status and one.nonunique == ref.nonunique
         else:
             assert one.solver == "active_set"
-    face, _ = lp_of(cp).solve_faces(chunk.P)  # type: ignore[union-attr]
+    lp = lp_of(cp)
+    assert lp is not None
+    face, _ = lp.solve_faces(chunk.P)
     np.testing.assert_array_equal(face.certified, ~built_to_fail)
 
 
@@ -317,13 +339,13 @@ def central_difference(model, name, plan, key, h, options=None) -> np.ndarray:
     return (out[0] - out[1]) / (2 * h)
 
 
-@pytest.mark.parametrize("name", LP)
+@pytest.mark.parametrize("name", CRITERIA)
 def test_batch_jacobians_equal_sensitivity_and_differences(name):
-    """jacobian_batch of the LP criteria (the compiled solver's implicit differentiation on
-    the certified row sets) on a dtr x drot grid of the default model: equal to
-    invstat.sensitivity case by case (NaN where the parameter splits a tie, as sensitivity
-    reports it) and to central finite differences; and computed by the batched path (every
-    case regular)."""
+    """jacobian_batch of the LP-family criteria (min_joint_reaction included; the compiled
+    solver's implicit differentiation on the certified row sets) on a dtr x drot grid of the
+    default model: equal to invstat.sensitivity case by case (NaN where the parameter splits
+    a tie, as sensitivity reports it) and to central finite differences; and computed by the
+    batched path (every case regular)."""
     model = invstat.load_model("default")
     X = np.array([[dtr, drot] for dtr in (-7.0, -1.0, 4.0) for drot in (-3.0, 2.5)])
     _, J = invstat.jacobian_batch(model, name, X, keys=["dtr", "drot"], wrt=JAC_WRT)

@@ -32,12 +32,14 @@ one-at-a-time ones (the reference path; ``CaseResults.fallback`` counts them). A
 certified solver plugs in as another backend: its uncertified cases take the same fallback.
 
 The compiled LP solver (:mod:`invstat.problem.backends.active_set`) is that solver for linear
-objectives without cones: under ``backend="auto"`` (and ``tie_break="min_norm"``) both
-:meth:`CompiledOptimisation.solve` and :meth:`CompiledOptimisation.solve_many` run it first
-(its data kernel specialised to a chunk's varied entries in a batch); its certified cases are
-reported as they are (the exact minimum-norm tie-break and ``nonunique`` flag included; the
-force ranges in ``solve()`` only), the others by the reference backend as above. Whatever the
-route, the tie-break of a linear objective is the exact one
+objectives without cones, and for quadratic ones whose Hessian is zero in the forces
+(:func:`~invstat.problem.backends.active_set.eligible`): under ``backend="auto"`` (and
+``tie_break="min_norm"``) both :meth:`CompiledOptimisation.solve` and
+:meth:`CompiledOptimisation.solve_many` run it first (its data kernel specialised to a
+chunk's varied entries in a batch); its certified cases are reported as they are (the exact
+minimum-norm tie-break and ``nonunique`` flag included; the force ranges in ``solve()``
+only), the others by the reference backend as above. Whatever the route, the tie-break of
+such an objective is the exact one
 (:class:`~invstat.problem.uniqueness.ExactTieBreak`).
 
 **The compiled dual Newton solver.** With ``backend="auto"``, a criterion with separable muscle
@@ -255,7 +257,7 @@ class CompiledOptimisation(CompiledProblem):
             if ranges:
                 assert self.exact_tie_break is not None
                 with self._lock:
-                    lo, hi = self.exact_tie_break.ranges(p, face.S[j])
+                    lo, hi = self.exact_tie_break.ranges(p, face.S[j], x)
                 force_ranges = {m: (a, b) for m, a, b in zip(eq.model.muscles, lo, hi,
                                                              strict=True)}
                 if nonunique:
@@ -357,7 +359,8 @@ class CompiledOptimisation(CompiledProblem):
                 x = exact.x[0]
                 nonunique = bool(exact.nonunique[0])
                 with self._lock:
-                    lo, hi = self.exact_tie_break.ranges(p, exact.S[0])  # type: ignore[union-attr]
+                    lo, hi = self.exact_tie_break.ranges(  # type: ignore[union-attr]
+                        p, exact.S[0], x)
                 scale = max(float(np.max(np.abs(x[form.force_index]), initial=0.0)), 1.0)
                 tie = TieBreak(rule="min_norm", solver=ExactTieBreak.solver, applied=True,
                                force_ranges={m: (a, b) for m, a, b in
