@@ -7,8 +7,8 @@ For every criterion :func:`invstat.available_criteria` lists: the study of
 check on the 10 seeded and ``n_random`` random combinations) and the Jacobians of every muscle
 force with respect to every plan key the model supports at each of the 81 sweep cases
 (:func:`invstat.jacobian_batch`). One untimed run first builds and caches the compiled problems
-(JIT included) for one loaded model; the timed run is the steady state of a session that runs studies repeatedly.
-Prints the time per criterion, the total and its ratio to the 1 s goal.
+(JIT included) for one loaded model; the timed run is the steady state of a session that runs
+studies repeatedly. Prints the time per criterion, the total and its ratio to the 1 s goal.
 """
 
 from __future__ import annotations
