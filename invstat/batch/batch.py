@@ -39,20 +39,21 @@ from invstat.errors import OptionError, PlanError
 from invstat.model.model import Model, load_model
 from invstat.problem.cases import CaseChunk
 from invstat.problem.compile import compile_problem
+from invstat.problem.compiled import CompiledProblem
+from invstat.problem.compiled_optimisation import LP_CHUNK
 from invstat.problem.criterion import Criterion
 from invstat.problem.registry import criterion_with_options
 from invstat.statics.equilibrium import equilibrium
 from invstat.statics.plan import supported_plan_keys
 
 __all__ = ["COMPILED_CHUNK", "CONDYLAR_FIELDS", "JIT_MIN_CASES", "LOOP_CHUNK", "LP_CHUNK",
-           "BatchDiagnostics", "CaseSet", "iter_batches", "jacobian_batch", "solve_batch"]
+           "BatchDiagnostics", "CaseSet", "default_chunk_size", "iter_batches",
+           "jacobian_batch", "solve_batch"]
 
 #: Cases per chunk for compiled criteria (closed forms, the dual Newton solver).
 COMPILED_CHUNK = 100_000
 #: Cases per chunk for criteria solved case by case.
 LOOP_CHUNK = 200
-#: Cases per chunk for criteria solved by the compiled LP solver (batched numpy).
-LP_CHUNK = 4096
 #: ``jit=None`` compiles only when a run has at least this many cases (compiling costs ~0.5 s).
 JIT_MIN_CASES = 20_000
 
@@ -64,6 +65,14 @@ def positive_int(value, what: str) -> int | None:
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
         raise OptionError(f"{what} must be a positive integer, got {value!r}")
     return int(value)
+
+
+def default_chunk_size(cp: CompiledProblem) -> int:
+    """Cases per chunk when ``chunk_size`` is not given: the problem's own
+    (:attr:`~invstat.problem.compiled.CompiledProblem.chunk_cases`), else
+    :data:`COMPILED_CHUNK` for compiled kernels and :data:`LOOP_CHUNK` for case-by-case
+    solves."""
+    return cp.chunk_cases or (COMPILED_CHUNK if cp.compiled_kernels else LOOP_CHUNK)
 
 
 def iter_batches(model: str | Path | Model, criterion: str | Criterion = "spring",
@@ -120,9 +129,7 @@ def iter_batches(model: str | Path | Model, criterion: str | Criterion = "spring
     if wrt_t:
         check_differentiable(cp)
     closed = cp.compiled_kernels
-    compiled_lp = getattr(cp, "compiled_lp", None) is not None
-    size = positive_int(chunk_size, "chunk_size") or (
-        COMPILED_CHUNK if closed else LP_CHUNK if compiled_lp else LOOP_CHUNK)
+    size = positive_int(chunk_size, "chunk_size") or default_chunk_size(cp)
     threads = positive_int(threads, "threads")
     if chunks is None:
         if plans is None:
@@ -141,7 +148,7 @@ def iter_batches(model: str | Path | Model, criterion: str | Criterion = "spring
         chunk_iter = iter(chunks)
         offsets_index = None
     if jit is None:
-        jit = (closed or compiled_lp) and jit_tools.find_compiler() is not None and (
+        jit = closed and jit_tools.find_compiler() is not None and (
             total is None or total >= (cp.jit_min_cases or JIT_MIN_CASES))
     index_of = tuple(eq.index(nm) for nm in names)
     client, owned = client_for(scheduler)

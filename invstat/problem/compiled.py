@@ -74,6 +74,12 @@ class CompiledProblem:
         return False
 
     @property
+    def chunk_cases(self) -> int | None:
+        """Cases per batch chunk this problem's solver works best with (None: the batch's
+        default for its kind, :func:`invstat.batch.batch.default_chunk_size`)."""
+        return None
+
+    @property
     def jit_min_cases(self) -> int | None:
         """Cases from which a batch with ``jit=None`` JIT-compiles this problem's kernels
         (None: the batch's default, :data:`invstat.batch.batch.JIT_MIN_CASES`)."""

@@ -96,7 +96,7 @@ from invstat.problem.uniqueness import (
 from invstat.result import Result, TieBreak
 from invstat.statics.determinacy import split_of_solution
 
-__all__ = ["CompiledOptimisation", "reported_forces"]
+__all__ = ["LP_CHUNK", "CompiledOptimisation", "reported_forces"]
 
 
 def reported_forces(form: Formulation, X: np.ndarray) -> np.ndarray:
@@ -111,6 +111,10 @@ def reported_forces(form: Formulation, X: np.ndarray) -> np.ndarray:
     if "tension" in form.groups:
         F = np.maximum(F, 0.0)
     return F
+
+
+#: Cases per batch chunk for criteria solved by the compiled LP solver (batched numpy).
+LP_CHUNK = 4096
 
 
 class CompiledOptimisation(CompiledProblem):
@@ -169,8 +173,14 @@ class CompiledOptimisation(CompiledProblem):
 
     @property
     def compiled_kernels(self) -> bool:
-        """True when batches run a compiled (JIT-able, mapped) solver: the dual Newton one."""
-        return self.dual_newton is not None
+        """True when batches run a compiled (JIT-able, mapped) solver: the dual Newton one, or
+        the compiled LP solver (its data kernels)."""
+        return self.dual_newton is not None or self.compiled_lp is not None
+
+    @property
+    def chunk_cases(self) -> int | None:
+        """:data:`LP_CHUNK` for the compiled LP solver (batched numpy), else None."""
+        return LP_CHUNK if self.dual_newton is None and self.compiled_lp is not None else None
 
     @property
     def jit_min_cases(self) -> int | None:

@@ -34,7 +34,7 @@ from rich.progress import (
 )
 from rich.table import Table
 
-from invstat.batch.batch import COMPILED_CHUNK, LOOP_CHUNK, iter_batches
+from invstat.batch.batch import default_chunk_size, iter_batches
 from invstat.cli.app import (
     EXIT_CODES,
     add_option_argument,
@@ -99,7 +99,8 @@ def configure(p: argparse.ArgumentParser) -> None:
                         "such as tcp://host:8786; default: in-process")
     p.add_argument("--chunk-size", type=int, default=None, metavar="N",
                    help="cases per chunk (default 100000 for compiled criteria: closed forms "
-                        "and the dual Newton solver; 200 otherwise)")
+                        "and the dual Newton solver; 4096 for the compiled LP solver; 200 "
+                        "otherwise)")
     p.add_argument("--threads", type=int, default=None, metavar="N",
                    help="threads per process for compiled criteria (default: all cores)")
     p.add_argument("--max-cases", type=int, default=MAX_CASES, metavar="N",
@@ -374,8 +375,7 @@ def run(args) -> int:
                 validate_pose({**pose, k: v}, model)
     base = dict(zip(eq.p_names, eq.parameter_vector(plan, params, pose), strict=True))
     grid.check(base)
-    closed = compile_problem(crit, eq).compiled_kernels
-    size = args.chunk_size or (COMPILED_CHUNK if closed else LOOP_CHUNK)
+    size = args.chunk_size or default_chunk_size(compile_problem(crit, eq))
     muscles = tuple(model.muscles)
     counts: dict[str, int] = {}
     stats: dict[str, Any] = {"min": np.full(len(muscles), np.inf),
