@@ -15,7 +15,9 @@ from invstat.statics.determinacy import (
     condylar_loads,
     joint_normals,
     null_directions,
+    reactions_of_solutions,
     split_of_solution,
+    splits_of_solutions,
 )
 
 THETA = 35.0
@@ -219,6 +221,32 @@ def test_how_a_criterion_splits_the_reactions(default, crit, opts, split):
     assert all(ld.compressive_determinate for ld in loads.values())
 
 
+def test_splits_and_reactions_of_many_cases_equal_one_at_a_time(default):
+    """The mapped split and reactions of a batch of optima are the one-case ones, case by case,
+    with "solver" and "criterion" splits in one batch (cases of different criteria share the
+    parameter vectors; the cone criterion at two friction coefficients)."""
+    eq = invstat.equilibrium(default)
+    plans = [{"dtr": 0.0}, {"dtr": 5.0, "pitch_right": 2.0}, {"drot": -3.0, "dtr": -3.0}]
+    P = np.column_stack([eq.parameter_vector(pl) for pl in plans])
+    seen = set()
+    for crit, opts in [("min_joint_reaction", {}), ("min_force_squared", {"friction": 0.0}),
+                       ("min_force_squared", {"friction": 0.3})]:
+        c = invstat.make_criterion(crit, **opts)
+        form = c.formulate(eq)
+        res = [c.solve(eq, P[:, j]) for j in range(P.shape[1])]
+        X = np.array([r.decision_vector for r in res])
+        one = [split_of_solution(eq, form, X[j], P[:, j]) for j in range(P.shape[1])]
+        # the mapped rule with the cases mixed: a split that mixes up cases would differ
+        mix = np.array([0, 2, 1, 1, 0])
+        assert splits_of_solutions(eq, form, X[mix], P[:, mix]) == [one[j] for j in mix]
+        seen.update(one)
+        R = reactions_of_solutions(eq, X[:, form.reaction_index], P)
+        for j, r in enumerate(res):
+            np.testing.assert_allclose(R[j], r.reactions, rtol=1e-12, atol=1e-9)
+    assert seen == {"solver", "criterion"}
+    assert splits_of_solutions(eq, form, np.zeros((0, form.nx)), P[:, :0]) == []
+
+
 def test_joint_normals_and_to_dict(default):
     np.testing.assert_array_equal(joint_normals(default), [[0, 0, 1], [0, 0, 1]])
     eq = invstat.equilibrium(default)
@@ -323,8 +351,9 @@ def test_no_loads_without_an_answer():
 
 
 @pytest.mark.parametrize("crit,opts", [("spring", {}), ("min_force_squared", {}),
-                                       ("min_joint_reaction", {}),
-                                       ("min_force_squared", {"friction": 0.3})],
+                                       ("min_joint_reaction", {}), ("weighted", {}),
+                                       ("min_force_squared", {"friction": 0.3}),
+                                       ("min_force_squared", {"friction": 0.0})],
                          ids=lambda v: str(v))
 def test_solve_batch_condylar_loads_equal_solve(default, crit, opts):
     import pandas as pd

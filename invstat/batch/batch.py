@@ -114,8 +114,10 @@ def iter_batches(model: str | Path | Model, criterion: str | Criterion = "spring
     progress : callable, optional
         Called with the number of cases finished after each chunk.
     reactions : bool
-        Compiled closed forms (in-process) also return ``"reactions"`` ((c, 3 n_supports),
-        the minimum-norm reaction components, N, model frame) from the same compiled call.
+        In-process, compiled closed forms also return ``"reactions"`` ((c, 3 n_supports),
+        the minimum-norm reaction components, N, model frame) from the same compiled call,
+        and optimisation criteria with reaction variables return theirs with
+        ``"reaction_split"`` (how each optimum splits the indeterminate part).
     """
     m = load_model(model)
     crit = criterion_with_options(criterion, options)
@@ -294,6 +296,7 @@ def solve_batch(model: str | Path | Model, criterion: str | Criterion = "spring"
                        reactions=want_loads)
     forces, _, diag = collect(gen, tuple(m.muscles), (), diagnostics)
     R = forces.attrs.pop("reactions", None)
+    split = forces.attrs.pop("reaction_split", None)
     if not want_loads:
         return (forces, diag) if diagnostics else forces
     eq = equilibrium(m)
@@ -301,7 +304,7 @@ def solve_batch(model: str | Path | Model, criterion: str | Criterion = "spring"
     base = eq.parameter_vector(plan, params, pose)
     names, values, _ = case_table(plans, keys, eq, base)
     chunk = CaseChunk(tuple(eq.index(nm) for nm in names), names, base, values)
-    loads = condylar_frame(cp, chunk, forces, R)
+    loads = condylar_frame(cp, chunk, forces, R, split)
     return (forces, loads, diag) if diagnostics else (forces, loads)
 
 

@@ -62,6 +62,7 @@ def collect(gen, muscles, wrt, want_diag):
     import pandas as pd
 
     F_parts, J_parts, idx_parts, diag_parts, R_parts = [], [], [], [], []
+    S_parts: list = []
     method = ""
     n_rejected, first = 0, None
     n_fallback = 0
@@ -74,6 +75,7 @@ def collect(gen, muscles, wrt, want_diag):
         n_rejected += len(rejected)
         F_parts.append(out["forces"])
         R_parts.append(out.get("reactions"))
+        S_parts.append(out.get("reaction_split"))
         idx_parts.append(idx)
         if wrt:
             J_parts.append(out["jacobian"])
@@ -111,6 +113,8 @@ def collect(gen, muscles, wrt, want_diag):
         diag = BatchDiagnostics(table=table, method=method, fallback=n_fallback)
     if R_parts and all(r is not None for r in R_parts):
         forces.attrs["reactions"] = np.concatenate(R_parts)  # read by the condylar frame
+        if all(s is not None for s in S_parts):
+            forces.attrs["reaction_split"] = [w for s in S_parts for w in s]
     return forces, jac, diag
 
 

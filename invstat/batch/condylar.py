@@ -4,8 +4,9 @@ Every case's reaction at every support, its compressive load along the joint nor
 magnitude and angle to the normal (:mod:`invstat.condylar`) and whether they are statically
 determinate. Closed forms (and optimisation criteria without reaction variables) give them
 from the batch's forces with the minimum-norm reactions (from the compiled kernel when it
-computed them); criteria whose reactions are decision variables, and criteria solved case by
-case, take them from each case's own solve (the criterion's split of the reactions).
+computed them); criteria whose reactions are decision variables take them from the batch's
+optimum with each case's split of the reactions, and criteria solved case by case from each
+case's own solve.
 """
 
 from __future__ import annotations
@@ -37,7 +38,7 @@ def _reaction_map(cp: CompiledProblem, names, base, n_cases: int):
     return maps[size], size
 
 
-def condylar_frame(cp: CompiledProblem, chunk: CaseChunk, forces, reactions):
+def condylar_frame(cp: CompiledProblem, chunk: CaseChunk, forces, reactions, split=None):
     """The ``condylar_loads`` DataFrame of :func:`invstat.solve_batch` (see there).
 
     Parameters
@@ -48,7 +49,11 @@ def condylar_frame(cp: CompiledProblem, chunk: CaseChunk, forces, reactions):
     forces : pandas.DataFrame, (N, n_muscles), N
         The batch's forces.
     reactions : (N, 3 n_supports) float or None
-        The reactions a compiled closed form computed with the forces.
+        The reactions the compiled problem computed with the forces (a closed form's minimum
+        norm, or an optimisation criterion's reaction variables).
+    split : list of str or None
+        With an optimisation criterion's reaction variables: each case's split
+        (:func:`invstat.statics.determinacy.split_of_solution`).
     """
     import pandas as pd
 
@@ -60,8 +65,20 @@ def condylar_frame(cp: CompiledProblem, chunk: CaseChunk, forces, reactions):
     ok = np.flatnonzero(np.all(np.isfinite(F), axis=1))
     form = getattr(cp, "form", None)
     own = cp.kind == "criterion" or (form is not None and form.reaction_index is not None)
-    if own:
-        # the reactions are the criterion's own (decision variables, or its own solve)
+    if own and reactions is not None and split is not None:
+        # the criterion's reaction variables from the batch, with each case's split: the
+        # determinacy of solve() (every support fixed where the criterion fixes the split)
+        R[ok] = np.asarray(reactions, float)[ok].reshape(-1, ns, 3)
+        P = chunk.P
+        for i in ok:
+            if split[i] == "criterion":
+                det[i] = True
+            else:
+                loads = eq.condylar_loads(P[:, i], R[i], split=split[i])
+                det[i] = [ld.determinate for ld in loads.values()]
+    elif own:
+        # the criterion's own solve, case by case (a criterion without a compiled batch, or
+        # reactions not returned by the batch)
         for i in ok:
             res = cp.solve(chunk.parameters(int(i)))
             if res.condylar_loads is not None:

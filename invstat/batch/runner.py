@@ -34,8 +34,9 @@ def solve_chunk(cp: CompiledProblem, chunk: CaseChunk, wrt: tuple[str, ...], jit
         ``forces`` (c, n), ``status`` ((c,) int8 codes, or None without diagnostics for a
         closed form), ``residual``, ``nit``, ``nonunique``, ``message``, ``rejected``
         ({row: message}), ``compiled`` (the method), ``fallback``, with ``wrt``,
-        ``jacobian`` (c, n, len(wrt)) and, with ``reactions`` for a compiled closed form,
-        ``reactions`` (c, 3 n_supports).
+        ``jacobian`` (c, n, len(wrt)) and, with ``reactions``, the ``reactions``
+        (c, 3 n_supports) and ``reaction_split`` of :class:`~invstat.problem.cases.CaseResults`
+        where the compiled problem gives them.
     """
     res = cp.solve_many(chunk, wrt=wrt, jit=jit, threads=threads, diagnostics=diagnostics,
                         reactions=reactions)
@@ -46,6 +47,8 @@ def solve_chunk(cp: CompiledProblem, chunk: CaseChunk, wrt: tuple[str, ...], jit
                            "fallback": res.fallback}
     if res.reactions is not None:
         out["reactions"] = res.reactions
+    if res.reaction_split is not None:
+        out["reaction_split"] = res.reaction_split
     if wrt:
         J = res.jacobian
         idx = [cp.eq.index(w) for w in wrt]

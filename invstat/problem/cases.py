@@ -91,8 +91,13 @@ class CaseResults:
     jacobian : (c, n, q) float or None
         ``dF/dp`` where computed in the same call (compiled closed forms).
     reactions : (c, 3 n_supports) float or None
-        Minimum-norm reaction components (N, model frame, ``SUPPORT.x|y|z``) where computed in
-        the same call (compiled closed forms asked for them).
+        Reaction components (N, model frame, ``SUPPORT.x|y|z``) where computed in the same
+        call when asked for: the minimum-norm ones of a compiled closed form, or the reaction
+        variables of an optimisation criterion that has them.
+    reaction_split : list of str or None
+        With the reaction variables of an optimisation criterion: how each case's optimum
+        splits the indeterminate reactions (:func:`invstat.statics.determinacy.
+        split_of_solution`, as in :func:`invstat.solve`).
     tie_break : (c,) bool or None
         The minimum-norm tie-break stage ran (and solved) at the case
         (:attr:`invstat.Result.tie_break` is not None).
@@ -117,6 +122,7 @@ class CaseResults:
     multipliers: np.ndarray | None = None
     jacobian: np.ndarray | None = None
     reactions: np.ndarray | None = None
+    reaction_split: list[str] | None = None
     tie_break: np.ndarray | None = None
     fallback: int = 0
     jacobian_pending: np.ndarray | None = None
@@ -136,7 +142,10 @@ class CaseResults:
                            nonunique=self.nonunique[rows].copy(), message=msg,
                            method=self.method, variables=pick(self.variables),
                            multipliers=pick(self.multipliers), jacobian=pick(self.jacobian),
-                           reactions=pick(self.reactions), tie_break=pick(self.tie_break),
+                           reactions=pick(self.reactions),
+                           reaction_split=(None if self.reaction_split is None else
+                                           [self.reaction_split[i] for i in idx]),
+                           tie_break=pick(self.tie_break),
                            jacobian_pending=pick(self.jacobian_pending))
 
     def status_words(self) -> np.ndarray | None:

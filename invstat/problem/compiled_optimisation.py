@@ -94,7 +94,11 @@ from invstat.problem.uniqueness import (
     uniqueness_pieces,
 )
 from invstat.result import Result, TieBreak
-from invstat.statics.determinacy import split_of_solution
+from invstat.statics.determinacy import (
+    reactions_of_solutions,
+    split_of_solution,
+    splits_of_solutions,
+)
 
 __all__ = ["LP_CHUNK", "CompiledOptimisation", "reported_forces"]
 
@@ -468,8 +472,27 @@ class CompiledOptimisation(CompiledProblem):
     def solve_many(self, chunk: CaseChunk, *, wrt: tuple[str, ...] = (), jit: bool = False,
                    threads: int = 1, diagnostics: bool = True,
                    reactions: bool = False) -> CaseResults:
+        out = self._solve_many(chunk, tuple(wrt), jit, threads)
+        if reactions and self.form.reaction_index is not None and out.variables is not None:
+            # the criterion's own reactions (decision variables) and their split, as solve()
+            rows = np.flatnonzero(np.all(np.isfinite(out.variables), axis=1))
+            ns = len(self.eq.model.supports)
+            R = np.full((chunk.n_cases, 3 * ns), np.nan)
+            split = ["minimum_norm"] * chunk.n_cases
+            if rows.size:
+                X, P = out.variables[rows], chunk.P[:, rows]
+                R[rows] = reactions_of_solutions(
+                    self.eq, X[:, self.form.reaction_index], P).reshape(rows.size, -1)
+                for i, s in zip(rows, splits_of_solutions(self.eq, self.form, X, P),
+                                strict=True):
+                    split[i] = s
+            out.reactions, out.reaction_split = R, split
+        return out
+
+    def _solve_many(self, chunk: CaseChunk, wrt: tuple[str, ...], jit: bool,
+                    threads: int) -> CaseResults:
         if self.dual_newton is not None:
-            return self._solve_compiled(chunk, tuple(wrt), jit, threads)
+            return self._solve_compiled(chunk, wrt, jit, threads)
         rejected = self.screen(chunk)
         keep = np.setdiff1d(np.arange(chunk.n_cases),
                             np.fromiter(rejected, np.intp, len(rejected)))

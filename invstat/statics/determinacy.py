@@ -19,7 +19,7 @@ from invstat.condylar import CondylarLoads, build_condylar_loads
 from invstat.model.model import Model
 
 __all__ = ["condylar_loads", "joint_normals", "null_directions", "reaction_function",
-           "split_of_solution"]
+           "reactions_of_solutions", "split_of_solution", "splits_of_solutions"]
 
 
 def joint_normals(model: Model) -> np.ndarray:
@@ -100,12 +100,13 @@ def condylar_loads(eq, p, reactions, *, split: str = "minimum_norm") -> Condylar
 
 
 # -- the split of an optimisation criterion -------------------------------------------------
-_SPLIT_FUNCTIONS: dict[int, tuple[Any, tuple[ca.Function, np.ndarray]]] = {}
+_SPLIT_FUNCTIONS: dict[int, tuple[Any, tuple[ca.Function, ca.Function, np.ndarray]]] = {}
 
 
-def _split_function(form) -> tuple[ca.Function, np.ndarray]:
-    """``(x, p) -> (constraint rows, objective gradient, objective Hessian)`` and the kind of
-    each row (0: ``== 0``, 1: ``>= 0``; a cone is one row ``t - |v|``), cached per formulation."""
+def _split_function(eq, form) -> tuple[ca.Function, ca.Function, np.ndarray]:
+    """``(x, p) -> (constraint rows, objective gradient, objective Hessian)``, ``p -> A_R``
+    and the kind of each row (0: ``== 0``, 1: ``>= 0``; a cone is one row ``t - |v|``), cached
+    per formulation."""
     hit = _SPLIT_FUNCTIONS.get(id(form))
     if hit is not None and hit[0] is form:
         return hit[1]
@@ -121,11 +122,27 @@ def _split_function(form) -> tuple[ca.Function, np.ndarray]:
     g = ca.vertcat(*rows) if rows else ca.SX(0, 1)
     fun = ca.Function("split", [x, form.p], [g, ca.gradient(form.objective, x),
                                               ca.hessian(form.objective, x)[0]])
-    out = (fun, np.array(kinds, int))
+    a_r = ca.Function("A_R", [eq.p], [ca.densify(eq.A_R)])
+    out = (fun, a_r, np.array(kinds, int))
     _SPLIT_FUNCTIONS[id(form)] = (form, out)
     if len(_SPLIT_FUNCTIONS) > 64:
         _SPLIT_FUNCTIONS.pop(next(iter(_SPLIT_FUNCTIONS)))
     return out
+
+
+def _mapped(fn: ca.Function, *args: np.ndarray) -> list[np.ndarray]:
+    """``fn`` at every column of its arguments (one mapped call): one ``(c, rows, cols)``
+    array per output (column-major per case, as CasADi stores it)."""
+    c = args[0].shape[1]
+    outs = fn.map(c)(*args) if c > 1 else fn(*args)
+    outs = outs if isinstance(outs, (tuple, list)) else [outs]
+    res = []
+    for k, o in enumerate(outs):
+        shape = fn.size_out(k)
+        # the mapped output is (rows, c * cols), the cases' blocks side by side
+        a = np.asarray(o, float).reshape(shape[0], shape[1], c, order="F")
+        res.append(np.transpose(a, (2, 0, 1)))  # (c, rows, cols)
+    return res
 
 
 def split_of_solution(eq, form, x, p) -> str:
@@ -148,50 +165,112 @@ def split_of_solution(eq, form, x, p) -> str:
         :data:`invstat.tolerances.CONDYLAR_SPLIT_STEP_RTOL`); else ``"solver"``;
         ``"minimum_norm"`` for an eliminated formulation.
     """
+    x = np.asarray(x, float).reshape(1, -1)
+    return splits_of_solutions(eq, form, x, np.asarray(p, float).reshape(-1, 1))[0]
+
+
+def splits_of_solutions(eq, form, X, P) -> list[str]:
+    """:func:`split_of_solution` of many cases (mapped CasADi calls, one rule).
+
+    Parameters
+    ----------
+    eq : invstat.statics.Equilibrium
+    form : invstat.problem.formulation.Formulation
+    X : (c, nx) float
+        The optima, one row per case (finite).
+    P : (n_p, c) float
+        Their parameter vectors, one column per case.
+
+    Returns
+    -------
+    list of str
+        The split of every case (see :func:`split_of_solution`).
+    """
+    X = np.atleast_2d(np.asarray(X, float))
+    P = np.asarray(P, float).reshape(eq.p.numel(), -1)
+    c = X.shape[0]
     if form.reaction_index is None:
-        return "minimum_norm"
-    s = eq.numeric(p)
-    m = s.A_R.shape[1]
+        return ["minimum_norm"] * c
+    m = int(eq.A_R.shape[1])
     if m <= eq.rank:
         # a shared guide reaction (eminence supports on one line) is split equally: the
         # minimum-norm split, whatever the criterion
-        return "minimum_norm" if eq.column_shares else "criterion"
-    _, _, vt = np.linalg.svd(s.A_R)
-    Z = vt[eq.rank:].T
-    fun, kinds = _split_function(form)
-    x = np.asarray(x, float)
-    r = x[np.asarray(form.reaction_index)]
-    scale = max(1.0, float(np.max(np.abs(r), initial=0.0)))
+        return ["minimum_norm" if eq.column_shares else "criterion"] * c
+    if c == 0:
+        return []
+    fun, a_r, kinds = _split_function(eq, form)
+    ri = np.asarray(form.reaction_index)
+    (A,) = _mapped(a_r, P)
+    _, _, vt = np.linalg.svd(A)
+    Z = np.swapaxes(vt[:, eq.rank:, :], 1, 2)  # (c, m, d): the null space of every A_R
+    scale = np.maximum(1.0, np.max(np.abs(X[:, ri]), axis=1, initial=0.0))
     step = tol.CONDYLAR_SPLIT_STEP_RTOL * scale
-    g0, grad, H = (np.asarray(v, float) for v in fun(x, p))
-    g0 = g0.ravel()
-    grad = grad.ravel()
-    gs = max(1.0, float(np.max(np.abs(grad), initial=0.0)))
-    hs = max(1.0, float(np.max(np.abs(H), initial=0.0)))
+    g0, grad, H = _mapped(fun, X.T, P)
+    g0, grad = g0[:, :, 0], grad[:, :, 0]
+    gs = np.maximum(1.0, np.max(np.abs(grad), axis=1, initial=0.0))
+    hs = np.maximum(1.0, np.max(np.abs(H), axis=(1, 2), initial=0.0))
     viol = tol.CONDYLAR_SPLIT_FEASIBILITY_RTOL * scale
-    for j in range(Z.shape[1]):
-        dx = np.zeros_like(x)
-        dx[np.asarray(form.reaction_index)] = Z[:, j]
-        if float(dx @ H @ dx) > tol.CONDYLAR_SPLIT_CURVATURE_RTOL * hs:
-            continue  # strictly convex along the line: one minimiser
-        slope = float(grad @ dx)
-        open_side = False
+    solver = np.zeros(c, bool)
+    eqs, ins = kinds == 0, kinds == 1
+    for j in range(Z.shape[2]):
+        dx = np.zeros_like(X)
+        dx[:, ri] = Z[:, :, j]
+        curv = np.einsum("ci,cij,cj->c", dx, H, dx)
+        # strictly convex along the line: one minimiser
+        flat = ~solver & ~(curv > tol.CONDYLAR_SPLIT_CURVATURE_RTOL * hs)
+        slope = np.einsum("ci,ci->c", grad, dx)
         for sign in (1.0, -1.0):
-            if sign * slope > tol.CONDYLAR_SPLIT_SLOPE_RTOL * gs:
-                continue  # the objective rises that way
-            gv = np.asarray(fun(x + sign * step * dx, p)[0], float).ravel()
-            ok_eq = np.all(np.abs(gv[kinds == 0] - g0[kinds == 0]) <= viol)
+            # not where the objective rises that way
+            rows = np.flatnonzero(flat & ~solver
+                                  & ~(sign * slope > tol.CONDYLAR_SPLIT_SLOPE_RTOL * gs))
+            if not rows.size:
+                continue
+            xs = X[rows] + sign * step[rows, None] * dx[rows]
+            gv = _mapped(fun, xs.T, P[:, rows])[0][:, :, 0]
+            v = viol[rows, None]
+            ok_eq = np.all(np.abs(gv[:, eqs] - g0[rows][:, eqs]) <= v, axis=1)
             # a row may already sit a solver tolerance below zero: only a worsening counts
-            ok_in = np.all(gv[kinds == 1] >= np.minimum(g0[kinds == 1], 0.0) - viol)
-            if ok_eq and ok_in:
-                open_side = True
-                break
-        if open_side:
-            return "solver"
-    return "criterion"
+            ok_in = np.all(gv[:, ins] >= np.minimum(g0[rows][:, ins], 0.0) - v, axis=1)
+            solver[rows[ok_eq & ok_in]] = True
+    return ["solver" if s else "criterion" for s in solver]
 
 
 # -- many cases -------------------------------------------------------------------------------
+_REACTION_FUNCTIONS: dict[int, tuple[Any, ca.Function]] = {}
+
+
+def reactions_of_solutions(eq, r, P) -> np.ndarray:
+    """The reaction of every support from given reaction scalars, for many cases.
+
+    Parameters
+    ----------
+    eq : invstat.statics.Equilibrium
+    r : (c, m) float
+        One row of reaction scalars per case (e.g. a criterion's reaction variables), one
+        column per column of ``A_R`` (:attr:`~invstat.statics.Equilibrium.support_columns`).
+    P : (n_p, c) float
+        The parameter vector of every case, one column each.
+
+    Returns
+    -------
+    (c, n_supports, 3) float, N, model frame
+        What :meth:`~invstat.statics.Equilibrium.support_vectors` gives case by case.
+    """
+    hit = _REACTION_FUNCTIONS.get(id(eq))
+    if hit is None or hit[0] is not eq:
+        rs = ca.SX.sym("r", int(eq.A_R.shape[1]))
+        _, comps = eq.support_vector_expression(rs)
+        hit = (eq, ca.Function("support_vectors", [rs, eq.p], [ca.densify(comps)]))
+        _REACTION_FUNCTIONS[id(eq)] = hit
+        if len(_REACTION_FUNCTIONS) > 64:
+            _REACTION_FUNCTIONS.pop(next(iter(_REACTION_FUNCTIONS)))
+    r = np.atleast_2d(np.asarray(r, float))
+    if r.shape[0] == 0:
+        return np.zeros((0, len(eq.model.supports), 3))
+    (out,) = _mapped(hit[1], r.T, np.asarray(P, float).reshape(eq.p.numel(), -1))
+    return out.reshape(r.shape[0], len(eq.model.supports), 3)
+
+
 def reaction_function(eq, names: Sequence[str], base) -> ca.Function:
     """Minimum-norm reactions of many cases as one CasADi function.
 

@@ -25,6 +25,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import sys
+import warnings
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from importlib import resources
 from pathlib import Path
@@ -391,11 +392,16 @@ def percent_change(forces: np.ndarray, reference: np.ndarray) -> np.ndarray:
     Parameters
     ----------
     forces : (N, n) float, N
-    reference : (n,) float, N
+    reference : (n,) or (N, n) float, N
+        One state 0 for every row, or a state 0 per row (its own scale each; a row without a
+        finite entry gives NaN).
     """
     ref = np.asarray(reference, float)
-    scale = np.nanmax(np.abs(ref)) if ref.size and np.isfinite(ref).any() else 0.0
-    ok = np.abs(ref) > tol.STUDY_ZERO_FORCE_RTOL * max(scale, 1e-300)
+    a = np.abs(ref)
+    scale = np.max(np.where(np.isnan(a), -np.inf, a), axis=-1, keepdims=True,
+                   initial=-np.inf)  # the largest non-NaN entry (nanmax), per row
+    scale = np.where(scale == -np.inf, 0.0, scale)
+    ok = a > tol.STUDY_ZERO_FORCE_RTOL * np.maximum(scale, 1e-300)
     with np.errstate(divide="ignore", invalid="ignore"):
         out = 100.0 * (np.asarray(forces, float) - ref) / np.where(ok, ref, np.nan)
     return out
@@ -526,35 +532,37 @@ def superposition_estimate(cases: pd.DataFrame, forces: np.ndarray, plans: pd.Da
 def _relative_error(estimate: np.ndarray, full: np.ndarray) -> np.ndarray:
     """``100 (estimate - full) / full`` per row; NaN where the full force is (numerically)
     zero, e.g. a muscle an optimisation criterion leaves unrecruited."""
-    out = np.full_like(np.asarray(full, float), np.nan)
-    for i, (e, f) in enumerate(zip(estimate, full, strict=True)):
-        if np.isfinite(f).any():
-            out[i] = percent_change(e[None, :], f)[0]
-    return out
+    return percent_change(estimate, np.asarray(full, float))
 
 
 def _error_summary(errors: pd.DataFrame, kinds: pd.Series) -> pd.DataFrame:
     """Max and 95th percentile of |error| per muscle and group of combinations (percent)."""
-    rows = {}
-    for kind in dict.fromkeys(kinds):
-        e = errors[(kinds == kind).to_numpy()].abs()
-        rows[(kind, "max_abs_pct")] = e.max()
-        rows[(kind, "p95_abs_pct")] = e.quantile(0.95)
-        rows[(kind, "mean_abs_pct")] = e.mean()
-        # the paper's "accuracy above 99.9%": share of combinations with |error| < 0.1%
-        rows[(kind, "share_below_0.1_pct")] = (e < 0.1).mean()
-    out = pd.DataFrame(rows).T
-    out.index = pd.MultiIndex.from_tuples(out.index, names=["group", "statistic"])
-    out["all_muscles"] = out.max(axis=1)
-    # the maximum over muscles only makes sense for "max"; recompute the rest over all values
-    for kind in dict.fromkeys(kinds):
-        e = errors[(kinds == kind).to_numpy()].abs().to_numpy().ravel()
-        e = e[np.isfinite(e)]
-        if e.size:
-            out.loc[(kind, "p95_abs_pct"), "all_muscles"] = float(np.quantile(e, 0.95))
-            out.loc[(kind, "mean_abs_pct"), "all_muscles"] = float(e.mean())
-            out.loc[(kind, "share_below_0.1_pct"), "all_muscles"] = float(np.mean(e < 0.1))
-    return out
+    stats = ("max_abs_pct", "p95_abs_pct", "mean_abs_pct", "share_below_0.1_pct")
+    groups = list(dict.fromkeys(kinds))
+    E = np.abs(errors.to_numpy(float))
+    k = np.asarray(kinds)
+    values = np.full((len(groups), len(stats), E.shape[1] + 1), np.nan)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # an all-NaN muscle: NaN, as pandas
+        for g, kind in enumerate(groups):
+            e = E[k == kind]
+            values[g, 0, :-1] = np.nanmax(e, axis=0)
+            values[g, 1, :-1] = np.nanquantile(e, 0.95, axis=0)
+            values[g, 2, :-1] = np.nanmean(e, axis=0)
+            # the paper's "accuracy above 99.9%": share of combinations with |error| < 0.1%
+            values[g, 3, :-1] = np.mean(e < 0.1, axis=0)
+            # over all muscles: the maximum of the maxima; the rest over all values
+            values[g, 0, -1] = np.nanmax(values[g, 0, :-1])
+            flat = e.ravel()
+            flat = flat[np.isfinite(flat)]
+            if flat.size:
+                values[g, 1:, -1] = (float(np.quantile(flat, 0.95)), float(flat.mean()),
+                                     float(np.mean(flat < 0.1)))
+            else:
+                values[g, 1:, -1] = np.nanmax(values[g, 1:, :-1], axis=1)
+    index = pd.MultiIndex.from_product([groups, list(stats)], names=["group", "statistic"])
+    return pd.DataFrame(values.reshape(len(groups) * len(stats), -1), index=index,
+                        columns=[*errors.columns, "all_muscles"])
 
 
 # -- the study ------------------------------------------------------------------------------

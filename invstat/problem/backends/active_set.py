@@ -826,9 +826,12 @@ class ActiveSetProblem:
                iterations: int | None = None) -> FaceSolutions:
         """One case (``d`` of one case): evaluate on ``S``, ``W``, adding the most violated row
         to ``W`` or dropping the row of ``W`` with the most negative second-stage multiplier,
-        until certified (at most ``m + 2`` steps)."""
+        until certified (at most ``m + 2`` steps), or until a ``W`` comes back (a cycle: a
+        degenerate row, e.g. an active bound whose multiplier is too weak for ``S`` that is
+        violated without it; the reference backend decides)."""
         S, W = S.copy(), W.copy() & ~S
         res = self.evaluate(d, S, W)
+        seen = {W.tobytes()}
         for _ in range(iterations if iterations is not None else self.m + 2):
             if res.certified[0]:
                 break
@@ -840,6 +843,9 @@ class ActiveSetProblem:
                 W[np.flatnonzero(W)[-1]] = False
             else:
                 break
+            if W.tobytes() in seen:
+                break
+            seen.add(W.tobytes())
             res = self.evaluate(d, S, W)
         return res
 
