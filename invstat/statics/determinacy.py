@@ -100,13 +100,15 @@ def condylar_loads(eq, p, reactions, *, split: str = "minimum_norm") -> Condylar
 
 
 # -- the split of an optimisation criterion -------------------------------------------------
-_SPLIT_FUNCTIONS: dict[int, tuple[Any, tuple[ca.Function, ca.Function, np.ndarray]]] = {}
+_SPLIT_FUNCTIONS: dict[int, tuple[Any, tuple[ca.Function, ca.Function, ca.Function,
+                                              np.ndarray]]] = {}
 
 
-def _split_function(eq, form) -> tuple[ca.Function, ca.Function, np.ndarray]:
-    """``(x, p) -> (constraint rows, objective gradient, objective Hessian)``, ``p -> A_R``
-    and the kind of each row (0: ``== 0``, 1: ``>= 0``; a cone is one row ``t - |v|``), cached
-    per formulation."""
+def _split_function(eq, form) -> tuple[ca.Function, ca.Function, ca.Function, np.ndarray]:
+    """``(x, p) -> (objective gradient, objective Hessian)`` in the reaction variables and
+    the largest entry of each (all variables), ``(x, p) -> constraint rows``, ``p -> A_R``
+    and the kind of each row (0: ``== 0``, 1: ``>= 0``; a cone is one row ``t - |v|``),
+    cached per formulation."""
     hit = _SPLIT_FUNCTIONS.get(id(form))
     if hit is not None and hit[0] is form:
         return hit[1]
@@ -120,29 +122,49 @@ def _split_function(eq, form) -> tuple[ca.Function, ca.Function, np.ndarray]:
             rows.append(ca.vec(b.expr))
             kinds.extend([0 if b.kind == "zero" else 1] * int(b.expr.numel()))
     g = ca.vertcat(*rows) if rows else ca.SX(0, 1)
-    fun = ca.Function("split", [x, form.p], [g, ca.gradient(form.objective, x),
-                                              ca.hessian(form.objective, x)[0]])
+    ri = [int(i) for i in form.reaction_index]
+    grad = ca.gradient(form.objective, x)
+    hess = ca.hessian(form.objective, x)[0]
+    # the scales: the largest entries of the whole gradient and Hessian
+    curvature = ca.Function("split_curvature", [x, form.p],
+                            [ca.densify(grad[ri]), ca.densify(hess[ri, ri]),
+                             ca.mmax(ca.fabs(grad)), ca.mmax(ca.fabs(hess))])
+    rows_fn = ca.Function("split_rows", [x, form.p], [ca.densify(g)])
     a_r = ca.Function("A_R", [eq.p], [ca.densify(eq.A_R)])
-    out = (fun, a_r, np.array(kinds, int))
+    out = (curvature, rows_fn, a_r, np.array(kinds, int))
     _SPLIT_FUNCTIONS[id(form)] = (form, out)
     if len(_SPLIT_FUNCTIONS) > 64:
         _SPLIT_FUNCTIONS.pop(next(iter(_SPLIT_FUNCTIONS)))
     return out
 
 
+_MAPS: dict[tuple[int, int], tuple[ca.Function, ca.Function]] = {}
+
+
 def _mapped(fn: ca.Function, *args: np.ndarray) -> list[np.ndarray]:
-    """``fn`` at every column of its arguments (one mapped call): one ``(c, rows, cols)``
-    array per output (column-major per case, as CasADi stores it)."""
+    """``fn`` at every column of its arguments (``(rows, c)`` each), one call of its map over
+    ``c`` cases through CasADi's buffer interface: one ``(c, rows, cols)`` array per output."""
     c = args[0].shape[1]
-    outs = fn.map(c)(*args) if c > 1 else fn(*args)
-    outs = outs if isinstance(outs, (tuple, list)) else [outs]
-    res = []
-    for k, o in enumerate(outs):
-        shape = fn.size_out(k)
-        # the mapped output is (rows, c * cols), the cases' blocks side by side
-        a = np.asarray(o, float).reshape(shape[0], shape[1], c, order="F")
-        res.append(np.transpose(a, (2, 0, 1)))  # (c, rows, cols)
-    return res
+    key = (id(fn), c)
+    hit = _MAPS.get(key)
+    if hit is None or hit[0] is not fn:
+        hit = (fn, fn.map(c) if c > 1 else fn)
+        _MAPS[key] = hit
+        if len(_MAPS) > 64:
+            _MAPS.pop(next(iter(_MAPS)))
+    buf, evaluate = hit[1].buffer()
+    # a (rows, c) column-major block is the row-major (c, rows) numpy array
+    ins = [np.ascontiguousarray(np.asarray(a, float).T) for a in args]
+    for j, a in enumerate(ins):
+        buf.set_arg(j, a.data)
+    outs = []
+    for k in range(fn.n_out()):
+        rows, cols = fn.size_out(k)
+        o = np.empty((c, cols, rows))  # the cases' (rows, cols) blocks, column-major
+        buf.set_res(k, o.data)
+        outs.append(o)
+    evaluate()
+    return [np.swapaxes(o, 1, 2) for o in outs]
 
 
 def split_of_solution(eq, form, x, p) -> str:
@@ -198,27 +220,34 @@ def splits_of_solutions(eq, form, X, P) -> list[str]:
         return ["minimum_norm" if eq.column_shares else "criterion"] * c
     if c == 0:
         return []
-    fun, a_r, kinds = _split_function(eq, form)
+    curvature, rows_fn, a_r, kinds = _split_function(eq, form)
     ri = np.asarray(form.reaction_index)
     (A,) = _mapped(a_r, P)
     _, _, vt = np.linalg.svd(A)
     Z = np.swapaxes(vt[:, eq.rank:, :], 1, 2)  # (c, m, d): the null space of every A_R
     scale = np.maximum(1.0, np.max(np.abs(X[:, ri]), axis=1, initial=0.0))
     step = tol.CONDYLAR_SPLIT_STEP_RTOL * scale
-    g0, grad, H = _mapped(fun, X.T, P)
-    g0, grad = g0[:, :, 0], grad[:, :, 0]
-    gs = np.maximum(1.0, np.max(np.abs(grad), axis=1, initial=0.0))
-    hs = np.maximum(1.0, np.max(np.abs(H), axis=(1, 2), initial=0.0))
+    # the objective's slope and curvature in the reaction variables (dx is zero elsewhere)
+    grad, H, gmax, hmax = _mapped(curvature, X.T, P)
+    grad = grad[:, :, 0]
+    gs = np.maximum(1.0, gmax[:, 0, 0])
+    hs = np.maximum(1.0, hmax[:, 0, 0])
     viol = tol.CONDYLAR_SPLIT_FEASIBILITY_RTOL * scale
     solver = np.zeros(c, bool)
     eqs, ins = kinds == 0, kinds == 1
+    g0 = None
     for j in range(Z.shape[2]):
-        dx = np.zeros_like(X)
-        dx[:, ri] = Z[:, :, j]
-        curv = np.einsum("ci,cij,cj->c", dx, H, dx)
+        z = Z[:, :, j]
+        curv = np.einsum("ci,cij,cj->c", z, H, z)
         # strictly convex along the line: one minimiser
         flat = ~solver & ~(curv > tol.CONDYLAR_SPLIT_CURVATURE_RTOL * hs)
-        slope = np.einsum("ci,ci->c", grad, dx)
+        if not flat.any():
+            continue
+        slope = np.einsum("ci,ci->c", grad, z)
+        if g0 is None:
+            g0 = _mapped(rows_fn, X.T, P)[0][:, :, 0]
+        dx = np.zeros_like(X)
+        dx[:, ri] = z
         for sign in (1.0, -1.0):
             # not where the objective rises that way
             rows = np.flatnonzero(flat & ~solver
@@ -226,7 +255,7 @@ def splits_of_solutions(eq, form, X, P) -> list[str]:
             if not rows.size:
                 continue
             xs = X[rows] + sign * step[rows, None] * dx[rows]
-            gv = _mapped(fun, xs.T, P[:, rows])[0][:, :, 0]
+            gv = _mapped(rows_fn, xs.T, P[:, rows])[0][:, :, 0]
             v = viol[rows, None]
             ok_eq = np.all(np.abs(gv[:, eqs] - g0[rows][:, eqs]) <= v, axis=1)
             # a row may already sit a solver tolerance below zero: only a worsening counts
