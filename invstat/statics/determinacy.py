@@ -138,7 +138,7 @@ def _split_function(eq, form) -> tuple[ca.Function, ca.Function, ca.Function, np
     return out
 
 
-_MAPS: dict[tuple[int, int], tuple[ca.Function, ca.Function]] = {}
+_MAPS: dict[tuple[int, int], tuple[ca.Function, Any]] = {}
 
 
 def _mapped(fn: ca.Function, *args: np.ndarray) -> list[np.ndarray]:
