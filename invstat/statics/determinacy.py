@@ -152,7 +152,8 @@ def _mapped(fn: ca.Function, *args: np.ndarray) -> list[np.ndarray]:
         _MAPS[key] = hit
         if len(_MAPS) > 64:
             _MAPS.pop(next(iter(_MAPS)))
-    buf, evaluate = hit[1].buffer()
+    mapped: Any = hit[1]
+    buf, evaluate = mapped.buffer()
     # a (rows, c) column-major block is the row-major (c, rows) numpy array
     ins = [np.ascontiguousarray(np.asarray(a, float).T) for a in args]
     for j, a in enumerate(ins):
