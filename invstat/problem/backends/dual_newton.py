@@ -11,7 +11,7 @@ with ``s = G^T lam``, and the minimiser is explicit in the multipliers: ``F_i(s_
 fixed number of monotone Newton steps), clipped to the bounds. The dual gradient is
 ``h - G F(lam)``, its Hessian ``-G diag(dF/ds) G^T`` (``k x k``). :class:`DualNewton` writes a
 fixed number of Newton steps on ``q`` (option ``newton_steps``, the first ones with a
-backtracking Armijo line search over ``1, 1/2, 1/4, 1/8``) from the minimum-energy start, as
+backtracking Armijo line search over ``1, 1/2, 1/4, 1/8``: the first two) from the minimum-energy start, as
 one CasADi SX expression of the parameter vector, so :class:`~invstat.problem.jit.
 MappedFunction` JIT-compiles it and maps it over the cases exactly as the spring closed form.
 
@@ -55,8 +55,11 @@ from invstat.problem.jit import MappedFunction, case_inputs, fold_unvaried
 
 __all__ = ["JIT_MIN_CASES", "LINE_SEARCH_STEPS", "DualNewton", "DualNewtonKernel", "not_applicable"]
 
-#: Newton steps with the backtracking line search (the rest take full steps).
-LINE_SEARCH_STEPS = 5
+#: Newton steps with the backtracking line search (the rest take full steps). From the
+#: minimum-energy start two damped steps suffice wherever the fixed count converges at all
+#: (the same certified cases as five on random plans of the bundled models); each damped step
+#: costs four evaluations of the forces, most of the kernel's instructions.
+LINE_SEARCH_STEPS = 2
 #: Step lengths tried by the line search, longest first (the last is taken if none passes).
 LINE_SEARCH_LENGTHS = (1.0, 0.5, 0.25, 0.125)
 #: Armijo's sufficient-increase fraction.
