@@ -10,10 +10,11 @@ with ``s = G^T lam``, and the minimiser is explicit in the multipliers: ``F_i(s_
 ``phi_i'(F_i) = s_i`` on the box (a power, a square root, a division; several power terms: a
 fixed number of monotone Newton steps), clipped to the bounds. The dual gradient is
 ``h - G F(lam)``, its Hessian ``-G diag(dF/ds) G^T`` (``k x k``). :class:`DualNewton` writes a
-fixed number of Newton steps on ``q`` (option ``newton_steps``, the first ones with a
-backtracking Armijo line search over ``1, 1/2, 1/4, 1/8``: the first two) from the minimum-energy start, as
-one CasADi SX expression of the parameter vector, so :class:`~invstat.problem.jit.
-MappedFunction` JIT-compiles it and maps it over the cases exactly as the spring closed form.
+fixed number of Newton steps on ``q`` (option ``newton_steps``, the first two
+(:data:`LINE_SEARCH_STEPS`) with a backtracking Armijo line search over ``1, 1/2, 1/4,
+1/8``) from the minimum-energy start, as one CasADi SX expression of the parameter
+vector, so :class:`~invstat.problem.jit.MappedFunction` JIT-compiles it and maps it over the
+cases exactly as the spring closed form.
 
 **Certificate** (per case, in the same function): the forces are in their bounds and meet
 stationarity and complementarity by construction; the case is certified when in addition
