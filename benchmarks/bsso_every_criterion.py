@@ -7,8 +7,10 @@ For every criterion :func:`invstat.available_criteria` lists: the study of
 check on the 10 seeded and ``n_random`` random combinations) and the Jacobians of every muscle
 force with respect to every plan key the model supports at each of the 81 sweep cases
 (:func:`invstat.jacobian_batch`). One untimed run first builds and caches the compiled problems
-(JIT included) for one loaded model; the timed run is the steady state of a session that runs
-studies repeatedly. Prints the time per criterion, the total and its ratio to the 1 s goal.
+(JIT included) for one loaded model; the timed runs are the steady state of a session that
+runs studies repeatedly. Prints the time per criterion (the best of ``--repeat`` timed runs of
+it: on a shared machine the noise only adds time), the total and its ratio to the 1 s goal,
+and the total of the slowest runs beside it.
 """
 
 from __future__ import annotations
@@ -34,6 +36,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--model", default="default")
     ap.add_argument("--n-random", type=int, default=1000)
+    ap.add_argument("--repeat", type=int, default=3, help="timed runs per criterion")
     args = ap.parse_args(argv)
     model = invstat.load_model(args.model)  # one Model object: its statics are built once
     names = list(invstat.available_criteria())
@@ -42,18 +45,25 @@ def main(argv=None) -> int:
     for name in names:  # warm-up: compile and cache every problem
         one_criterion(model, name, args.n_random)
     cold = time.perf_counter() - t0
-    total = 0.0
+    best: dict[str, float] = {}
+    worst: dict[str, float] = {}
+    counts: dict[str, tuple[int, int]] = {}
+    for _ in range(max(args.repeat, 1)):
+        for name in names:
+            t = time.perf_counter()
+            counts[name] = one_criterion(model, name, args.n_random)
+            dt = time.perf_counter() - t
+            best[name] = min(best.get(name, dt), dt)
+            worst[name] = max(worst.get(name, dt), dt)
     print(f"BSSO study ({args.model}, {args.n_random} random combinations) and the sweep's "
-          f"Jacobians, per criterion:")
+          f"Jacobians, per criterion (best of {max(args.repeat, 1)} runs):")
     for name in names:
-        t = time.perf_counter()
-        solves, rows = one_criterion(model, name, args.n_random)
-        dt = time.perf_counter() - t
-        total += dt
-        print(f"  {name:22s} {dt:7.3f} s   {solves} solves, {rows} Jacobian entries")
+        solves, rows = counts[name]
+        print(f"  {name:22s} {best[name]:7.3f} s   {solves} solves, {rows} Jacobian entries")
+    total = sum(best.values())
     print(f"every criterion ({len(names)}): {total:.2f} s (goal 1 s: "
-          f"{'met' if total < 1.0 else 'not met'}, {total:.2f}x the goal); "
-          f"first run with compilation {cold:.1f} s")
+          f"{'met' if total < 1.0 else 'not met'}, {total:.2f}x the goal; the slowest runs "
+          f"{sum(worst.values()):.2f} s); first run with compilation {cold:.1f} s")
     return 0
 
 

@@ -18,6 +18,7 @@ from test_compiled_lp import assert_fallback, central_difference, problem
 
 import invstat
 from invstat.problem.backends import ActiveSetProblem
+from invstat.problem.cases import CaseChunk
 
 NAME = "min_joint_reaction"
 TIE_RTOL = 1e-10
@@ -163,6 +164,44 @@ def test_fallback_counted_and_equal_to_reference():
     arms = np.array([29.0, 30 * (1 - 1e-7), 30.0, 30 * (1 + 1e-7), 31.0, 30 * (1 - 3e-7), 25.0])
     built_to_fail = np.array([False, True, False, False, False, True, False])
     assert_fallback(model, NAME, key, arms, built_to_fail)
+
+
+def test_a_batch_remembers_the_cases_it_could_not_certify():
+    """The batch's failed attempt at a case is remembered with the row-set pairs it tried:
+    re-solving that case alone (the batch's fallback) skips the attempt and gives what a fresh
+    compiled problem gives; a pair kept since then makes it try again."""
+    from invstat.problem import CompiledOptimisation
+
+    def fresh(criterion):  # a compiled problem of its own, outside the cache
+        return CompiledOptimisation(criterion, eq, criterion.formulate(eq))
+
+    model = fallback_model()
+    key = "muscles.m2.insertion.y"
+    arms = np.array([29.0, 30 * (1 - 1e-7), 31.0])
+    cached, eq = problem(model, NAME)
+    cp = fresh(cached.criterion)  # the test adds a row-set pair below
+    lp = cp.compiled_lp
+    chunk = CaseChunk((eq.index(key),), (key,), eq.parameter_vector(), arms[:, None])
+    assert cp.solve_many(chunk).fallback == 1
+    p = chunk.parameters(1)
+    known = lp.open_attempt(p)
+    assert known is not None and not known[0].certified[0]
+    assert lp.open_attempt(chunk.parameters(0)) is None  # certified cases are not kept
+    again = cp.solve(p)
+    other = fresh(cached.criterion)  # nothing remembered
+    assert other.compiled_lp.open_attempt(p) is None
+    new = other.solve(p)
+    np.testing.assert_array_equal(again.x, new.x)
+    assert (again.status, again.solver, again.nonunique, again.message) == (
+        new.status, new.solver, new.nonunique, new.message)
+    assert again.tie_break == new.tie_break
+    # a pair the batch did not try on it: the attempt is not known any more
+    S, W = np.zeros(lp.m, bool), np.zeros(lp.m, bool)
+    S[0], W[-1] = True, True
+    assert S.tobytes() + W.tobytes() not in {a.tobytes() + b.tobytes()
+                                              for a, b in lp.guesses()}
+    lp.remember(S, W)
+    assert lp.open_attempt(p) is None
 
 
 def test_batch_jacobians_ties():

@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from invstat.arrays import product_index
 from invstat.errors import InvstatWarning
 
 __all__ = ["BatchDiagnostics", "collect", "join_index"]
@@ -103,7 +104,7 @@ def collect(gen, muscles, wrt, want_diag):
     jac = None
     if wrt:
         J = np.concatenate(J_parts) if J_parts else np.zeros((0, n, len(wrt)))
-        cols = pd.MultiIndex.from_product([list(muscles), list(wrt)], names=["muscle", "wrt"])
+        cols = product_index([list(muscles), list(wrt)], ["muscle", "wrt"])
         jac = pd.DataFrame(J.reshape(J.shape[0], -1), columns=cols, index=index)
     diag = None
     if want_diag:

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 import invstat.problem.jit as jit_tools
+from invstat.arrays import product_index
 from invstat.condylar import load_quantities
 from invstat.problem.cases import CaseChunk
 from invstat.problem.compiled import CompiledProblem
@@ -100,13 +101,14 @@ def condylar_frame(cp: CompiledProblem, chunk: CaseChunk, forces, reactions, spl
         loads = eq.condylar_loads(np.array(chunk.base, float), np.zeros((ns, 3)))
         det[ok] = [ld.determinate for ld in loads.values()]
     q = load_quantities(R, joint_normals(eq.model))
-    cols = pd.MultiIndex.from_product([list(eq.model.supports), list(CONDYLAR_FIELDS)],
-                                      names=["support", "field"])
-    data: dict[tuple[str, str], Any] = {}
-    for j, s in enumerate(eq.model.supports):
-        for a, axis in enumerate(("Rx", "Ry", "Rz")):
-            data[(s, axis)] = R[:, j, a]
-        for k, name in enumerate(("compressive", "magnitude", "angle_deg")):
-            data[(s, name)] = q[:, j, k]
-        data[(s, "determinate")] = det[:, j]
-    return pd.DataFrame(data, index=forces.index, columns=cols)
+    cols = product_index([list(eq.model.supports), CONDYLAR_FIELDS], ["support", "field"])
+    data: dict[int, Any] = {}  # by position: the frame takes the shared column index after
+    for j in range(ns):
+        for a in range(3):
+            data[len(data)] = R[:, j, a]
+        for k in range(3):  # compressive, magnitude, angle_deg
+            data[len(data)] = q[:, j, k]
+        data[len(data)] = det[:, j]
+    frame = pd.DataFrame(data, index=forces.index, copy=False)
+    frame.columns = cols
+    return frame

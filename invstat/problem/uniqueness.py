@@ -267,7 +267,12 @@ class ExactTieBreak:
     def from_point(self, p, x, multipliers) -> FaceSolutions:
         """The exact tie-break at ``p`` from a solver's optimum ``x`` ((nx,) float) and its
         stacked block multipliers: their row sets (:meth:`ActiveSetProblem.sets_from`),
-        refined and certified (:meth:`ActiveSetProblem.refine`); one case."""
+        refined and certified (:meth:`ActiveSetProblem.refine`); one case. (A batch's failed
+        attempt at ``p`` from this very point is that refinement already: it is returned.)"""
+        known = self.problem.open_attempt(p)
+        if known is not None and np.array_equal(known[1].x, x) and np.array_equal(
+                known[1].multipliers, multipliers):
+            return known[0]
         d = self.problem.data(np.asarray(p, float)[:, None])
         S, W = self.problem.sets_from(d, np.asarray(x, float), multipliers)
         return self.problem.refine(d, S, W)

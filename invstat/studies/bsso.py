@@ -38,7 +38,9 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from invstat import tolerances as tol
 from invstat.api import solve
+from invstat.arrays import product_index
 from invstat.batch.batch import jacobian_batch, solve_batch
+from invstat.batch.condylar import CONDYLAR_FIELDS
 from invstat.condylar import QUANTITIES
 from invstat.errors import InvstatError, OptionError, PlanError
 from invstat.io import output_folder, write_text_atomic, write_with
@@ -317,8 +319,10 @@ def _solve_plans(model: Model, criterion, plans: pd.DataFrame, *,
                                       diagnostics=True, progress=progress,
                                       outputs=("forces", "condylar_loads"))
     out = forces.to_numpy(dtype=float, copy=True)
-    Q = np.stack([loads.xs(q, axis=1, level="field").to_numpy(dtype=float)
-                  for q in QUANTITIES], axis=-1)
+    # columns (support, field), the fields of CONDYLAR_FIELDS for each support in turn
+    fields = list(CONDYLAR_FIELDS)
+    values = loads.to_numpy(dtype=float).reshape(len(loads), -1, len(fields))
+    Q = values[:, :, [fields.index(q) for q in QUANTITIES]].copy()
     status = diag.table["status"].to_numpy()
     bad = ~np.isin(status, list(SOLVED))
     out[bad] = np.nan
@@ -560,7 +564,7 @@ def _error_summary(errors: pd.DataFrame, kinds: pd.Series) -> pd.DataFrame:
                                      float(np.mean(flat < 0.1)))
             else:
                 values[g, 1:, -1] = np.nanmax(values[g, 1:, :-1], axis=1)
-    index = pd.MultiIndex.from_product([groups, list(stats)], names=["group", "statistic"])
+    index = product_index([groups, stats], ["group", "statistic"])
     return pd.DataFrame(values.reshape(len(groups) * len(stats), -1), index=index,
                         columns=[*errors.columns, "all_muscles"])
 
@@ -991,19 +995,21 @@ def run_bsso(model: str | Path | Model = "default", criterion="spring", *,
     names = list(m.muscles)
     idx = [names.index(n) for n in columns]
     labels = list(columns.values())
-    est = superposition_estimate(cases, F, combos, interpolation=interpolation)
-    err = _relative_error(est, full)
-    full_df = pd.DataFrame(full[:, idx], index=combos.index, columns=labels)
-    est_df = pd.DataFrame(est[:, idx], index=combos.index, columns=labels)
-    err_df = pd.DataFrame(err[:, idx], index=combos.index, columns=labels)
     # the condylar loads: Table-3-like changes and the same superposition check
     supports = list(m.supports)
     lcols = [f"{sup} {q}" for sup in supports for q in _LOAD_QUANTITIES]
     lsel = [QUANTITIES.index(q) for q in _LOAD_QUANTITIES]
     LF = QF[:, :, lsel].reshape(len(cases), -1)
     Lfull = Qfull[:, :, lsel].reshape(len(combos), -1)
+    # one estimate of the forces and the loads together (the curves are column-wise)
+    both = superposition_estimate(cases, np.hstack([F, LF]), combos,
+                                  interpolation=interpolation)
+    est, lest = both[:, :F.shape[1]], both[:, F.shape[1]:]
+    err = _relative_error(est, full)
+    full_df = pd.DataFrame(full[:, idx], index=combos.index, columns=labels)
+    est_df = pd.DataFrame(est[:, idx], index=combos.index, columns=labels)
+    err_df = pd.DataFrame(err[:, idx], index=combos.index, columns=labels)
     lcolumns = dict(zip(lcols, lcols, strict=True))
-    lest = superposition_estimate(cases, LF, combos, interpolation=interpolation)
     lerr = _relative_error(lest, Lfull)
     lerr_df = pd.DataFrame(lerr, index=combos.index, columns=lcols)
     unc = None
@@ -1023,9 +1029,8 @@ def run_bsso(model: str | Path | Model = "default", criterion="spring", *,
         params=params,
         uncertainty=unc, uncertainty_info=unc_info,
         condylar_loads=pd.DataFrame(QF.reshape(len(cases), -1), index=cases.index,
-                                    columns=pd.MultiIndex.from_product(
-                                        [supports, list(QUANTITIES)],
-                                        names=["support", "quantity"])),
+                                    columns=product_index([supports, QUANTITIES],
+                                                          ["support", "quantity"])),
         condylar_table3=_table3(cases, LF, lcolumns, lcols),
         condylar_full=pd.DataFrame(Lfull, index=combos.index, columns=lcols),
         condylar_estimate=pd.DataFrame(lest, index=combos.index, columns=lcols),

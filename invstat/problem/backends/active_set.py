@@ -93,6 +93,11 @@ __all__ = ["GUESSES", "ActiveSetBackend", "ActiveSetProblem", "FaceSolutions", "
 
 #: Certified row-set pairs kept per compiled problem and tried first on every case.
 GUESSES = 8
+#: Cases a batch could not certify, remembered per compiled problem (their parameter vector,
+#: the row-set pairs tried, the refined attempt and the reference solve), so that re-solving
+#: one of them alone (the batch's fallback, :meth:`ActiveSetProblem.solve_faces` of one case)
+#: does not repeat an attempt known to fail.
+OPEN_CASES = 256
 #: Relative singular value below which a row set is taken as dependent.
 RANK_RTOL = 1e-11
 #: Smallest eigenvalue of ``N_F^T N_F`` (orthonormal ``N``) for a unique minimum-norm point.
@@ -408,6 +413,8 @@ class ActiveSetProblem:
         self.force_index = np.asarray(form.force_index, np.intp)
         self.reference = reference if reference is not None else ClarabelProblem(form)
         self._guesses: OrderedDict[bytes, tuple[np.ndarray, np.ndarray]] = OrderedDict()
+        self._open: OrderedDict[bytes, tuple[frozenset[bytes], FaceSolutions, Solution]] = (
+            OrderedDict())
         self._lock = threading.Lock()
 
     # -- data ------------------------------------------------------------------------------
@@ -888,19 +895,45 @@ class ActiveSetProblem:
         with self._lock:
             return list(self._guesses.values())
 
+    def _note_open(self, p: np.ndarray, tried: frozenset[bytes], res: FaceSolutions,
+                   ref: Solution) -> None:
+        key = np.ascontiguousarray(p, float).tobytes()
+        with self._lock:
+            self._open[key] = (tried, res, ref)
+            self._open.move_to_end(key)
+            while len(self._open) > OPEN_CASES:
+                self._open.popitem(last=False)
+
+    def open_attempt(self, p) -> tuple[FaceSolutions, Solution] | None:
+        """The failed attempt of a batch at the parameter vector ``p`` ((n_p,) float): its
+        refined evaluation (one case, not certified) and reference solve, if every row-set
+        pair kept now was tried on it (so a new attempt would fail the same way); else None."""
+        key = np.ascontiguousarray(p, float).tobytes()
+        with self._lock:
+            hit = self._open.get(key)
+            if hit is None or not set(self._guesses) <= hit[0]:
+                return None
+            return hit[1], hit[2]
+
     # -- the two verbs ----------------------------------------------------------------------
     def solve_faces(self, P: np.ndarray, data: LPData | None = None,
                     ) -> tuple[FaceSolutions, list[Solution | None]]:
         """Every column of ``P``: kept guesses first (batched), then discovery case by case
-        (each new certified pair of row sets tried on the cases still open). Returns the
-        face solutions and, per case, the reference solve a discovery made (else None).
+        (each new certified pair of row sets tried on the cases still open), then every pair
+        kept by the end on the cases still open (remembered: :meth:`open_attempt`). Returns
+        the face solutions and, per case, the reference solve a discovery made (else None).
         ``data``: the cases' data if already evaluated (e.g. by a :meth:`kernel`)."""
         P = np.asarray(P, float)
         if P.ndim == 1:
             P = P[:, None]
         c = P.shape[1]
-        d = self.data(P) if data is None else data
         out = FaceSolutions.empty(c, self.nx, self.ne, self.m)
+        if c == 1:
+            known = self.open_attempt(P[:, 0])
+            if known is not None:  # a batch's failed attempt at this very case, these guesses
+                out.put([0], known[0])
+                return out, [known[1]]
+        d = self.data(P) if data is None else data
         refs: list[Solution | None] = [None] * c
         groups: list[tuple] = []  # (cases, S, W, their certified evaluation)
         open_ = np.arange(c)
@@ -935,6 +968,27 @@ class ActiveSetProblem:
                 out.put(open_[got], sub)
                 groups.append((open_[got], S, W, sub))
                 open_ = open_[~got]
+        rest = np.flatnonzero(~out.certified)
+        if rest.size and c > 1:
+            # the cases left open: every pair kept now (some were found after their turn),
+            # then remember the attempt (a new one with the same pairs would fail alike)
+            for S, W in self.guesses():
+                if not rest.size:
+                    break
+                res = self.evaluate(d.take(rest), S, W)
+                got = res.certified
+                if got.any():
+                    sub = _rows(res, got)
+                    out.put(rest[got], sub)
+                    groups.append((rest[got], S, W, sub))
+                    self.remember(S, W)
+                    rest = rest[~got]
+            with self._lock:
+                tried = frozenset(self._guesses)
+            for j in rest.tolist():
+                known_ref = refs[j]
+                if known_ref is not None:
+                    self._note_open(P[:, j], tried, _rows(out, np.array([j])), known_ref)
         with self._lock:
             self._last = (P.copy(), groups)
         return out, refs
