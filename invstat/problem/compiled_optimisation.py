@@ -508,7 +508,7 @@ class CompiledOptimisation(CompiledProblem):
                           tie_break=np.zeros(c, bool))
         if keep.size:
             with self._lock:  # one solver state per compiled problem (Dask workers: threads)
-                part = (self._solve_kept_compiled(chunk.subset(keep), jit, threads)
+                part = (self._solve_kept_compiled(chunk.subset(keep), jit, threads, wrt)
                         if self.compiled_lp is not None else self._solve_kept(chunk.subset(keep)))
             for name in ("forces", "status", "residual", "nit", "nonunique", "variables",
                          "multipliers", "tie_break"):
@@ -559,18 +559,19 @@ class CompiledOptimisation(CompiledProblem):
         return self._finish_batch(P, F, X, Y, residual, nit, nonunique, tie, fallback,
                                   self.backend)
 
-    def _solve_kept_compiled(self, chunk: CaseChunk, jit: bool = False,
-                             threads: int = 1) -> CaseResults:
+    def _solve_kept_compiled(self, chunk: CaseChunk, jit: bool = False, threads: int = 1,
+                             wrt: tuple[str, ...] = ()) -> CaseResults:
         """The compiled LP solver's batch (:meth:`ActiveSetProblem.solve_faces`, the data from
-        its kernel specialised to the chunk's varied entries): certified cases as they are,
-        the others re-solved by the reference backend."""
+        its kernel specialised to the chunk's varied entries; with ``wrt``, the kernel of the
+        batch's derivatives, whose data they reuse): certified cases as they are, the others
+        re-solved by the reference backend."""
         lp = self.compiled_lp
         assert lp is not None
         P = chunk.P
         c = chunk.n_cases
         form = self.form
-        k = lp.kernel(chunk.index, chunk.base, (), jit)
-        data = lp.unpack(k.fn(np.ascontiguousarray(P[list(k.inputs)].T), threads)[0])
+        k = lp.kernel(chunk.index, chunk.base, tuple(self.eq.index(w) for w in wrt), jit)
+        data = lp.evaluate_kernel(k, P, threads)
         face, _ = lp.solve_faces(P, data)
         ok = face.certified.copy()
         X = face.x.copy()

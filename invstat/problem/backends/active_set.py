@@ -409,6 +409,7 @@ class ActiveSetProblem:
         self._maps: dict[tuple[str, int], ca.Function] = {}
         self._kernels: dict[tuple, Kernel] = {}
         self._last: tuple[np.ndarray, list[tuple]] | None = None
+        self._evaluated: tuple[np.ndarray, Kernel, LPData, np.ndarray] | None = None
         self.nx, self.ne, self.m = form.nx, int(e.numel()), int(c.numel())
         self.force_index = np.asarray(form.force_index, np.intp)
         self.reference = reference if reference is not None else ClarabelProblem(form)
@@ -458,6 +459,30 @@ class ActiveSetProblem:
             while len(self._kernels) > 16:
                 self._kernels.pop(next(iter(self._kernels)))
         return k
+
+    def evaluate_kernel(self, kernel: Kernel, P: np.ndarray, threads: int = 1) -> LPData:
+        """The data of every column of ``P`` from ``kernel``; with its derivatives (a kernel
+        with ``wrt``), kept for :meth:`jacobians` of the same cases (one evaluation of the
+        data for a batch's solve and its derivatives)."""
+        outs = kernel.fn(np.ascontiguousarray(P[list(kernel.inputs)].T), threads)
+        d = self.unpack(outs[0])
+        if len(outs) > 1:
+            with self._lock:
+                self._evaluated = (np.array(P, float), kernel, d, outs[1])
+        return d
+
+    def _kept_evaluation(self, P: np.ndarray, kernel: Kernel, rows: np.ndarray):
+        """``(data, packed derivatives)`` of the cases ``rows`` of ``P`` from the last
+        :meth:`evaluate_kernel` with ``kernel``, if it evaluated exactly ``P`` (else None)."""
+        with self._lock:
+            kept = self._evaluated
+        if (kept is None or kept[1] is not kernel or kept[0].shape != P.shape
+                or not np.array_equal(kept[0], P)):
+            return None
+        _, _, d, dpacked = kept
+        if rows.size == d.n_cases:
+            return d, dpacked
+        return d.take(rows), dpacked[rows]
 
     def unpack(self, packed: np.ndarray) -> LPData:
         """:class:`LPData` from ``(c, L)`` packed nonzeros (the kernel's first output)."""
@@ -940,7 +965,7 @@ class ActiveSetProblem:
         for S, W in self.guesses():
             if not open_.size:
                 break
-            res = self.evaluate(d.take(open_), S, W)
+            res = self.evaluate(d if open_.size == c else d.take(open_), S, W)
             got = res.certified
             if got.any():
                 sub = _rows(res, got)
@@ -1079,9 +1104,13 @@ class ActiveSetProblem:
             return J, regular
         if kernel is None:
             kernel = self.kernel(tuple(range(int(self.form.p.numel()))), P[:, 0], tuple(idx))
-        packed, dpacked = kernel.fn(np.ascontiguousarray(P[list(kernel.inputs)][:, rows].T),
-                                    threads)
-        d = self.unpack(packed)
+        kept = self._kept_evaluation(P, kernel, rows)
+        if kept is not None:  # the solve of these cases evaluated the data and derivatives
+            d, dpacked = kept
+        else:
+            packed, dpacked = kernel.fn(
+                np.ascontiguousarray(P[list(kernel.inputs)][:, rows].T), threads)
+            d = self.unpack(packed)
         parts_all = self.unpack_derivatives(dpacked, q, kernel.drows)
         _, Z = self._kind_multipliers_many(Y[rows])
         Xs = X[rows]
