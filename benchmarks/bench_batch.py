@@ -9,7 +9,10 @@ Run from the repository root (not part of the test suite)::
 Every measurement runs in its own fresh Python process (so its peak resident memory is its own,
 read with ``os.wait4``); batch and baseline of a row run one after the other in the same
 invocation, and the table reports their ratio. The machine is shared and noisy: compare ratios
-of one run, not absolute figures across runs.
+of one run, not absolute figures across runs. The ``lp:``, ``smooth:``, criterion and
+optimisation ``+jacobian`` rows (both sides) time :data:`REPEAT` runs after an untimed one
+of the same size (maps, JIT, row-set guesses built) and keep the fastest (noise only adds
+time).
 
 Rows
 ----
@@ -56,6 +59,22 @@ import tempfile
 import time
 
 import numpy as np
+
+#: Timed runs of the steady-state rows (the fastest is reported).
+REPEAT = 3
+
+
+def _best(run, repeat: int = REPEAT):
+    """``(seconds of the fastest of repeat timed calls of run(), its result)``."""
+    best, out = np.inf, None
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        res = run()
+        dt = time.perf_counter() - t0
+        if dt < best:
+            best, out = dt, res
+    return best, out
+
 
 CONIC = ["min_force", "min_force_squared", "polynomial", "min_max_activation", "min_energy",
          "min_joint_reaction"]
@@ -175,9 +194,12 @@ def m_criterion(n, name, options=None, jit=None):
     t0 = time.perf_counter()
     invstat.solve_batch(model, name, X[:2], keys=["dtr", "drot"], **kw)  # build once
     compile_s = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    _, d = invstat.solve_batch(model, name, X, keys=["dtr", "drot"], diagnostics=True, **kw)
-    dt = time.perf_counter() - t0
+
+    def run():
+        return invstat.solve_batch(model, name, X, keys=["dtr", "drot"], diagnostics=True, **kw)
+
+    run()  # the steady state: maps of the full block size built (JIT, guesses)
+    dt, (_, d) = _best(run)
     out = {"cases": len(X), "seconds": dt, "method": d.method,
            "optimal": int((d.table["status"] == "optimal").sum())}
     if jit:
@@ -197,9 +219,14 @@ def m_opt_jacobian(n, name, options=None, jit=None):
     X = _grid(n)
     kw = {"options": options or None, "jit": jit}
     invstat.jacobian_batch(model, name, X[:2], keys=["dtr", "drot"], wrt=JACOBIAN_WRT, **kw)
-    t0 = time.perf_counter()
-    invstat.jacobian_batch(model, name, X, keys=["dtr", "drot"], wrt=JACOBIAN_WRT, **kw)
-    return {"cases": len(X), "seconds": time.perf_counter() - t0}
+
+    def run():
+        return invstat.jacobian_batch(model, name, X, keys=["dtr", "drot"], wrt=JACOBIAN_WRT,
+                                      **kw)
+
+    run()  # the steady state
+    dt, _ = _best(run)
+    return {"cases": len(X), "seconds": dt}
 
 
 def m_sensitivity_loop(n, name):
@@ -325,7 +352,8 @@ LP_CRITERIA = ["min_force", "min_max_activation", "min_joint_reaction"]
 def m_lp(n, name, backend="auto", jac=False):
     """``solve_batch`` (``jac``: ``jacobian_batch``, 3 parameters) of an LP criterion on a dtr x
     drot grid, after one untimed run of the same size (JIT, maps and active-set guesses
-    built: the steady state of a long study). ``backend="clarabel"``: the reference."""
+    built: the steady state of a long study), the fastest of :data:`REPEAT`.
+    ``backend="clarabel"``: the reference."""
     import invstat
 
     model = invstat.load_model("default")
@@ -342,9 +370,7 @@ def m_lp(n, name, backend="auto", jac=False):
     t0 = time.perf_counter()
     run()
     first = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    out = run()
-    dt = time.perf_counter() - t0
+    dt, out = _best(run)
     d = out[-1]
     return {"cases": len(X), "seconds": dt, "first_run_s": first, "method": d.method,
             "optimal": int((d.table["status"] == "optimal").sum()),
