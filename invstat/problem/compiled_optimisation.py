@@ -75,6 +75,7 @@ from invstat.problem.backends import (
     IpoptProblem,
     Solution,
     dual_newton_not_applicable,
+    dual_newton_steps,
     get_backend,
     select_backend,
 )
@@ -172,8 +173,9 @@ class CompiledOptimisation(CompiledProblem):
                                    else (dual_newton_not_applicable(form)
                                          or ("" if eq.k else "no equilibrium rows to solve")))
         if not self.dual_newton_reason:
-            self.dual_newton = DualNewton(form, eq, int(criterion.params.get("newton_steps",
-                                                                             12)))
+            steps = criterion.params.get("newton_steps", "auto")
+            self.dual_newton = DualNewton(form, eq, dual_newton_steps(form.separable)
+                                          if steps == "auto" else int(steps))
 
     @property
     def compiled_kernels(self) -> bool:

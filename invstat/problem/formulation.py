@@ -38,8 +38,10 @@ backend : "auto", "clarabel", "ipopt", default "auto"
 tie_break : "min_norm", "none", default "min_norm"
     Where the optimum is not unique in ``F``, return the minimum-norm ``F`` among the optimal
     ones (a second-stage solve) and flag the result ``nonunique``.
-newton_steps : int, default 12
-    Dual Newton steps of the compiled solver (separable criteria, backend "auto").
+newton_steps : int or "auto", default "auto"
+    Dual Newton steps of the compiled solver (separable criteria, backend "auto"); "auto":
+    6 where every cost is quadratic (power terms of exponents 1 and 2: the dual is piecewise
+    quadratic and Newton's method ends in a few steps), else 12.
 
 Reactions are eliminated (``G F = h``, see :mod:`invstat.statics`) unless a constraint or the
 objective needs them (unilateral supports, friction, ``needs_reactions = True``); then ``x``
@@ -97,9 +99,10 @@ COMMON_OPTIONS: tuple[Option, ...] = (
     Option("tie_break", "min_norm", StrOptions("min_norm", "none"),
            doc="choice among non-unique optima: minimum |F| (second stage)"),
     # -- the compiled dual Newton solver of separable smooth criteria ---------------------
-    Option("newton_steps", 12, Interval(int, 1, 200),
+    Option("newton_steps", "auto", AnyOf(StrOptions("auto"), Interval(int, 1, 200)),
            doc="dual Newton steps of the compiled solver of separable criteria (backend auto; "
-               "an uncertified case falls back to the reference backend)"),
+               "an uncertified case falls back to the reference backend); auto: 6 for "
+               "quadratic costs, else 12"),
 )
 
 

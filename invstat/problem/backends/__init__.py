@@ -30,6 +30,7 @@ from invstat.problem.backends.base import REGISTRY, Backend, Solution, ordered_b
 from invstat.problem.backends.clarabel import CLARABEL_SETTINGS, ClarabelBackend, ClarabelProblem
 from invstat.problem.backends.dual_newton import JIT_MIN_CASES as DUAL_NEWTON_JIT_MIN_CASES
 from invstat.problem.backends.dual_newton import DualNewton, DualNewtonKernel
+from invstat.problem.backends.dual_newton import auto_steps as dual_newton_steps
 from invstat.problem.backends.dual_newton import not_applicable as dual_newton_not_applicable
 from invstat.problem.backends.ipopt import (
     IPOPT_OPTIONS,
@@ -59,6 +60,7 @@ __all__ = [
     "IpoptProblem",
     "Solution",
     "dual_newton_not_applicable",
+    "dual_newton_steps",
     "get_backend",
     "nlp_constraint_rows",
     "ordered_blocks",
