@@ -248,7 +248,9 @@ def solve_batch(model: str | Path | Model, criterion: str | Criterion = "spring"
         and angle do not depend on an indeterminate split; see :mod:`invstat.condylar`). The
         closed forms (and optimisation criteria without reaction variables) give them from the
         batch's forces with the minimum-norm reactions; criteria whose reactions are decision
-        variables, and criteria solved case by case, take them from each case's own solve.
+        variables from the batch's reaction variables and each case's split (as
+        :func:`invstat.solve` reports it); criteria solved case by case, and batches on Dask,
+        from each case's own solve.
     diagnostics : BatchDiagnostics
         Only with ``diagnostics=True``.
 
