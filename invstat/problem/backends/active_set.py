@@ -940,6 +940,25 @@ class ActiveSetProblem:
                 return None
             return hit[1], hit[2]
 
+    def _try_guesses(self, d: LPData, rows: np.ndarray, out: FaceSolutions,
+                     groups: list) -> np.ndarray:
+        """Every kept row-set pair in turn on the cases ``rows`` (sorted) of ``d`` still
+        open: the certified ones into ``out`` and ``groups`` (the pair kept first); returns
+        the cases left open."""
+        for S, W in self.guesses():
+            if not rows.size:
+                break
+            # all the cases (rows is then 0..c-1): no copy of the data
+            res = self.evaluate(d if rows.size == d.n_cases else d.take(rows), S, W)
+            got = res.certified
+            if got.any():
+                sub = _rows(res, got)
+                out.put(rows[got], sub)
+                groups.append((rows[got], S, W, sub))
+                self.remember(S, W)
+                rows = rows[~got]
+        return rows
+
     # -- the two verbs ----------------------------------------------------------------------
     def solve_faces(self, P: np.ndarray, data: LPData | None = None,
                     ) -> tuple[FaceSolutions, list[Solution | None]]:
@@ -961,18 +980,7 @@ class ActiveSetProblem:
         d = self.data(P) if data is None else data
         refs: list[Solution | None] = [None] * c
         groups: list[tuple] = []  # (cases, S, W, their certified evaluation)
-        open_ = np.arange(c)
-        for S, W in self.guesses():
-            if not open_.size:
-                break
-            res = self.evaluate(d if open_.size == c else d.take(open_), S, W)
-            got = res.certified
-            if got.any():
-                sub = _rows(res, got)
-                out.put(open_[got], sub)
-                groups.append((open_[got], S, W, sub))
-                self.remember(S, W)
-                open_ = open_[~got]
+        open_ = self._try_guesses(d, np.arange(c), out, groups)
         misses = 0
         while open_.size:
             i = int(open_[0])
@@ -997,17 +1005,7 @@ class ActiveSetProblem:
         if rest.size and c > 1:
             # the cases left open: every pair kept now (some were found after their turn),
             # then remember the attempt (a new one with the same pairs would fail alike)
-            for S, W in self.guesses():
-                if not rest.size:
-                    break
-                res = self.evaluate(d.take(rest), S, W)
-                got = res.certified
-                if got.any():
-                    sub = _rows(res, got)
-                    out.put(rest[got], sub)
-                    groups.append((rest[got], S, W, sub))
-                    self.remember(S, W)
-                    rest = rest[~got]
+            rest = self._try_guesses(d, rest, out, groups)
             with self._lock:
                 tried = frozenset(self._guesses)
             for j in rest.tolist():
