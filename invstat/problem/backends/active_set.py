@@ -473,12 +473,14 @@ class ActiveSetProblem:
 
     def _kept_evaluation(self, P: np.ndarray, kernel: Kernel, rows: np.ndarray):
         """``(data, packed derivatives)`` of the cases ``rows`` of ``P`` from the last
-        :meth:`evaluate_kernel` with ``kernel``, if it evaluated exactly ``P`` (else None)."""
+        :meth:`evaluate_kernel` with ``kernel``, if it evaluated exactly ``P`` (else None);
+        used once (the chunk's data is not kept after its derivatives)."""
         with self._lock:
             kept = self._evaluated
-        if (kept is None or kept[1] is not kernel or kept[0].shape != P.shape
-                or not np.array_equal(kept[0], P)):
-            return None
+            if (kept is None or kept[1] is not kernel or kept[0].shape != P.shape
+                    or not np.array_equal(kept[0], P)):
+                return None
+            self._evaluated = None
         _, _, d, dpacked = kept
         if rows.size == d.n_cases:
             return d, dpacked
