@@ -384,6 +384,19 @@ def test_solve_batch_condylar_loads_equal_solve(default, crit, opts):
         invstat.solve_batch(default, crit, plans, outputs=("reactions",))
 
 
+def test_batch_tables_share_no_column_index(default):
+    """The column index of the condylar table is built once and copied for every table:
+    renaming one table's levels leaves the next one's alone."""
+    import pandas as pd
+
+    plans = pd.DataFrame({"dtr": [0.0, 2.0]})
+    _, first = invstat.solve_batch(default, "spring", plans, outputs=("forces", "condylar_loads"))
+    first.columns.names = ["a", "b"]
+    _, second = invstat.solve_batch(default, "spring", plans,
+                                    outputs=("forces", "condylar_loads"))
+    assert list(second.columns.names) == ["support", "field"]
+
+
 def test_compare_and_sensitivity_report_condylar_loads(default, tmp_path, capsys):
     import json
 

@@ -16,6 +16,7 @@ from invstat.studies.bsso import (
     SWEEP_GRID,
     compare_criteria,
     muscle_columns,
+    percent_change,
     planned_combinations,
     random_combinations,
     run_bsso,
@@ -426,3 +427,20 @@ def test_cli_study_all_criteria(registered, tmp_path, capsys, monkeypatch):
     assert set(summary.index) == {"spring", "test_min_squares"}
     skipped = pd.read_csv(out / "criteria" / "skipped.csv")
     assert list(skipped["criterion"]) == ["test_needs_something"]
+
+
+def test_percent_change_per_row_reference_is_the_one_row_rule():
+    """A state 0 per row (the superposition errors) is the one-reference rule row by row: its
+    own scale for the zero-force threshold, NaN for a row without a finite entry."""
+    rng = np.random.default_rng(3)
+    ref = rng.normal(size=(6, 5)) * 100.0
+    ref[1] = np.nan
+    ref[2, :2] = np.nan
+    ref[3, 4] = 1e-9  # below the threshold of its own row's scale: NaN
+    ref[4, 0] = np.inf
+    F = ref + rng.normal(size=ref.shape)
+    got = percent_change(F, ref)
+    for i in range(ref.shape[0]):
+        np.testing.assert_array_equal(got[i], percent_change(F[i:i + 1], ref[i])[0])
+    assert np.isnan(got[1]).all() and np.isnan(got[3, 4]) and np.isfinite(got[3, :4]).all()
+    assert np.isnan(got[4]).all()  # an infinite state 0 sets the row's scale: nothing passes
