@@ -8,7 +8,8 @@ matrix ``A_R`` at a parameter vector).
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+import threading
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 import casadi as ca
@@ -100,18 +101,35 @@ def condylar_loads(eq, p, reactions, *, split: str = "minimum_norm") -> Condylar
 
 
 # -- the split of an optimisation criterion -------------------------------------------------
-_SPLIT_FUNCTIONS: dict[int, tuple[Any, tuple[ca.Function, ca.Function, ca.Function,
-                                              np.ndarray]]] = {}
+_KEPT: dict[tuple[str, int, Any], tuple[Any, Any]] = {}
+_KEPT_LOCK = threading.Lock()
+
+
+def _kept(kind: str, owner, build: Callable[[], Any], extra: Any = None) -> Any:
+    """``build()``, made once per ``owner`` (a formulation, an equilibrium, a function) and
+    ``extra``: keyed by ``id(owner)`` and checked by identity (an object that reuses a freed
+    id is built anew); at most 192 kept, the oldest out first."""
+    key = (kind, id(owner), extra)
+    with _KEPT_LOCK:
+        hit = _KEPT.get(key)
+    if hit is None or hit[0] is not owner:
+        hit = (owner, build())
+        with _KEPT_LOCK:
+            _KEPT[key] = hit
+            while len(_KEPT) > 192:
+                _KEPT.pop(next(iter(_KEPT)))
+    return hit[1]
 
 
 def _split_function(eq, form) -> tuple[ca.Function, ca.Function, ca.Function, np.ndarray]:
     """``(x, p) -> (objective gradient, objective Hessian)`` in the reaction variables and
     the largest entry of each (all variables), ``(x, p) -> constraint rows``, ``p -> A_R``
     and the kind of each row (0: ``== 0``, 1: ``>= 0``; a cone is one row ``t - |v|``),
-    cached per formulation."""
-    hit = _SPLIT_FUNCTIONS.get(id(form))
-    if hit is not None and hit[0] is form:
-        return hit[1]
+    kept per formulation."""
+    return _kept("split", form, lambda: _build_split_function(eq, form))
+
+
+def _build_split_function(eq, form):
     x = form.x
     rows, kinds = [], []
     for b in form.blocks:
@@ -131,28 +149,14 @@ def _split_function(eq, form) -> tuple[ca.Function, ca.Function, ca.Function, np
                              ca.mmax(ca.fabs(grad)), ca.mmax(ca.fabs(hess))])
     rows_fn = ca.Function("split_rows", [x, form.p], [ca.densify(g)])
     a_r = ca.Function("A_R", [eq.p], [ca.densify(eq.A_R)])
-    out = (curvature, rows_fn, a_r, np.array(kinds, int))
-    _SPLIT_FUNCTIONS[id(form)] = (form, out)
-    if len(_SPLIT_FUNCTIONS) > 64:
-        _SPLIT_FUNCTIONS.pop(next(iter(_SPLIT_FUNCTIONS)))
-    return out
-
-
-_MAPS: dict[tuple[int, int], tuple[ca.Function, Any]] = {}
+    return curvature, rows_fn, a_r, np.array(kinds, int)
 
 
 def _mapped(fn: ca.Function, *args: np.ndarray) -> list[np.ndarray]:
     """``fn`` at every column of its arguments (``(rows, c)`` each), one call of its map over
     ``c`` cases through CasADi's buffer interface: one ``(c, rows, cols)`` array per output."""
     c = args[0].shape[1]
-    key = (id(fn), c)
-    hit = _MAPS.get(key)
-    if hit is None or hit[0] is not fn:
-        hit = (fn, fn.map(c) if c > 1 else fn)
-        _MAPS[key] = hit
-        if len(_MAPS) > 64:
-            _MAPS.pop(next(iter(_MAPS)))
-    mapped: Any = hit[1]
+    mapped: Any = _kept("map", fn, lambda: fn.map(c) if c > 1 else fn, c)
     buf, evaluate = mapped.buffer()
     # a (rows, c) column-major block is the row-major (c, rows) numpy array
     ins = [np.ascontiguousarray(np.asarray(a, float).T) for a in args]
@@ -266,9 +270,6 @@ def splits_of_solutions(eq, form, X, P) -> list[str]:
 
 
 # -- many cases -------------------------------------------------------------------------------
-_REACTION_FUNCTIONS: dict[int, tuple[Any, ca.Function]] = {}
-
-
 def reactions_of_solutions(eq, r, P) -> np.ndarray:
     """The reaction of every support from given reaction scalars, for many cases.
 
@@ -286,18 +287,16 @@ def reactions_of_solutions(eq, r, P) -> np.ndarray:
     (c, n_supports, 3) float, N, model frame
         What :meth:`~invstat.statics.Equilibrium.support_vectors` gives case by case.
     """
-    hit = _REACTION_FUNCTIONS.get(id(eq))
-    if hit is None or hit[0] is not eq:
+    def build() -> ca.Function:
         rs = ca.SX.sym("r", int(eq.A_R.shape[1]))
         _, comps = eq.support_vector_expression(rs)
-        hit = (eq, ca.Function("support_vectors", [rs, eq.p], [ca.densify(comps)]))
-        _REACTION_FUNCTIONS[id(eq)] = hit
-        if len(_REACTION_FUNCTIONS) > 64:
-            _REACTION_FUNCTIONS.pop(next(iter(_REACTION_FUNCTIONS)))
+        return ca.Function("support_vectors", [rs, eq.p], [ca.densify(comps)])
+
+    fn = _kept("reactions", eq, build)
     r = np.atleast_2d(np.asarray(r, float))
     if r.shape[0] == 0:
         return np.zeros((0, len(eq.model.supports), 3))
-    (out,) = _mapped(hit[1], r.T, np.asarray(P, float).reshape(eq.p.numel(), -1))
+    (out,) = _mapped(fn, r.T, np.asarray(P, float).reshape(eq.p.numel(), -1))
     return out.reshape(r.shape[0], len(eq.model.supports), 3)
 
 
