@@ -407,3 +407,53 @@ def test_batch_jacobians_ties_and_bounds():
                                        equal_nan=True)
         print(name, "finite Jacobian entries:", int(np.isfinite(J).sum()), "of", J.size)
         assert np.isfinite(J[:, :, 0]).all()  # the bite magnitude keeps every tie
+
+
+@pytest.mark.parametrize("options", OPTIONS)
+def test_pinned_factorisation_equals_complete_qr(options):
+    """``ActiveSetProblem.factor`` pins the bound rows (F_i >= 0, and Fmax_i - F_i >= 0 with a
+    negative coefficient) and factorises the rest: its range, null space and inverse solve
+    what a complete QR of ``[E; C_S; C_W]^T`` solves (the minimum-norm point, the multipliers),
+    and its rank rule agrees with numpy's on full-rank and rank-deficient row sets (two rows
+    on one variable, a general row repeated)."""
+    cp, _ = problem(invstat.load_model("default"), "min_force", options)
+    lp = lp_of(cp)
+    assert lp is not None
+    rng = np.random.default_rng(3)
+    nx, ne = lp.nx, lp.ne
+    bounds = np.flatnonzero(lp.bound_variable >= 0)
+    assert bounds.size >= 4
+    g = 64
+    # (the inequality rows behind the rows after E, how many cases are rank deficient)
+    cases = [(bounds[:3], 0), (bounds[1:6], 0),
+             (np.concatenate([bounds[:2], [-1, -1]]), g // 4)]
+    if options:  # a lower and an upper bound of one variable: rank deficient
+        twin = np.flatnonzero(lp.bound_variable == lp.bound_variable[bounds[0]])
+        assert twin.size == 2
+        cases.append((np.concatenate([twin, bounds[4:6]]), g))
+    for crows, deficient in cases:
+        k = crows.size
+        A = rng.standard_normal((g, ne + k, nx))
+        for j, row in enumerate(crows):
+            if row >= 0:
+                v = lp.bound_variable[row]
+                A[:, ne + j, :] = 0.0
+                A[:, ne + j, v] = rng.choice([-1.0, 1.0]) * rng.uniform(0.5, 2.0, g)
+        if crows[-1] < 0:  # a general row repeated in a quarter of the cases
+            A[:g // 4, -1, :] = A[:g // 4, 0, :]
+        Q1, R1inv, N, full = lp.factor(A, crows)
+        rank = np.linalg.matrix_rank(A)
+        np.testing.assert_array_equal(full, rank == ne + k)
+        assert np.allclose(np.swapaxes(Q1, 1, 2) @ Q1, np.eye(ne + k), atol=1e-13)
+        assert np.allclose(np.swapaxes(N, 1, 2) @ N, np.eye(nx - ne - k), atol=1e-13)
+        assert np.allclose(np.swapaxes(Q1, 1, 2) @ N, 0.0, atol=1e-13)
+        assert np.allclose(A @ N, 0.0, atol=1e-12)
+        b = rng.standard_normal((g, ne + k))
+        v = rng.standard_normal((g, nx))
+        for i in np.flatnonzero(full):
+            x = Q1[i] @ (R1inv[i].T @ b[i])  # the minimum-norm solution of A x = b
+            np.testing.assert_allclose(x, np.linalg.pinv(A[i]) @ b[i], atol=1e-11)
+            lam = R1inv[i] @ (Q1[i].T @ v[i])  # least squares A^T lam ~ v
+            np.testing.assert_allclose(lam, np.linalg.lstsq(A[i].T, v[i], rcond=None)[0],
+                                       atol=1e-11)
+        assert (~full).sum() == deficient

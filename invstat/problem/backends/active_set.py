@@ -317,16 +317,71 @@ def _qr(Mt: np.ndarray):
     """Complete QR of ``(g, nx, r)`` matrices ``Mt = [Q1 Q2] [R1; 0]``: ``Q1`` (g, nx, r) spans
     the range of ``Mt``, ``Q2`` (g, nx, nx - r) its orthogonal complement (the null space of
     ``Mt^T``), ``R1^{-1}`` (g, r, r, upper triangular) and whether ``Mt`` has full column
-    rank (``|R1_ii|`` above ``RANK_RTOL`` of the largest; the identity stands in for the
-    inverse where not)."""
+    rank (:func:`_full_rank` of ``R1``'s diagonal; the identity stands in for the inverse
+    where not)."""
     r = Mt.shape[2]
     Q, R = np.linalg.qr(Mt, mode="complete")
     R1 = R[:, :r, :]
-    dg = np.abs(np.diagonal(R1, axis1=1, axis2=2))
-    full = (np.min(dg, axis=1, initial=np.inf) > RANK_RTOL * np.maximum(
-        np.max(dg, axis=1, initial=0.0), 1e-300)) if r else np.ones(Mt.shape[0], bool)
+    full = _full_rank(np.abs(np.diagonal(R1, axis1=1, axis2=2)))
     R1inv = np.linalg.inv(np.where(full[:, None, None], R1, np.eye(r)[None]))
     return Q[:, :, :r], R1inv, Q[:, :, r:], full
+
+
+def _full_rank(dg: np.ndarray) -> np.ndarray:
+    """(g,) bool: the rank rule of a triangular factor's diagonal ``|R_ii|`` ((g, r)): every
+    entry above ``RANK_RTOL`` of the largest."""
+    if not dg.shape[1]:
+        return np.ones(dg.shape[0], bool)
+    return np.min(dg, axis=1) > RANK_RTOL * np.maximum(np.max(dg, axis=1), 1e-300)
+
+
+def _qr_pinned(Mt: np.ndarray, bpos: np.ndarray, bvar: np.ndarray):
+    """:func:`_qr` of ``Mt`` (g, nx, r) whose columns ``bpos`` are multiples ``c_k e_{v_k}`` of
+    unit vectors (bound rows; ``bvar``: their variables ``v_k``, distinct), by pinning: with
+    the columns ordered ``[bound, general]``, ``Mt Pi = [[E_v sgn(c), Q_f]] [[|c|, R_bg], [0,
+    R_f]]``, where ``Q_f R_f`` is the complete QR of the general columns' rows off ``v`` (a
+    small ``(nf, ng)`` factorisation) and ``R_bg = sgn(c) Mt[v, general]``. The factors are
+    returned in :func:`_qr`'s terms for ``Mt`` itself: ``Q1`` spans its range, ``Q2`` its null
+    space (zero on ``v``), and ``R^{-1}`` inverts ``Q1^T Mt`` (block triangular up to the
+    column order), so every solve with them is unchanged. The rank rule is :func:`_full_rank`
+    of the diagonal ``[|c|, diag R_f]``."""
+    g, nx, r = Mt.shape
+    nb = bpos.size
+    if not nb:
+        return _qr(Mt)
+    gpos = np.setdiff1d(np.arange(r), bpos)
+    free = np.setdiff1d(np.arange(nx), bvar)
+    ng, nf = gpos.size, free.size
+    cb = Mt[:, bvar, bpos]  # (g, nb)
+    sgn = np.where(cb < 0.0, -1.0, 1.0)
+    absb = np.abs(cb)
+    MG = Mt[:, :, gpos]  # (g, nx, ng)
+    Q1 = np.zeros((g, nx, r))
+    Q1[:, bvar, np.arange(nb)] = sgn
+    N = np.zeros((g, nx, nf - ng))
+    if ng:
+        Qf, Rf = np.linalg.qr(MG[:, free, :], mode="complete")
+        Rf1 = Rf[:, :ng, :]
+        dg = np.concatenate([absb, np.abs(np.diagonal(Rf1, axis1=1, axis2=2))], axis=1)
+        full = _full_rank(dg)
+        Rfinv = np.linalg.inv(np.where(full[:, None, None], Rf1, np.eye(ng)[None]))
+        Q1[:, free, nb:] = Qf[:, :, :ng]
+        N[:, free, :] = Qf[:, :, ng:]
+    else:
+        full = _full_rank(absb)
+        N[:, free, :] = np.eye(nf)
+    binv = 1.0 / np.where(full[:, None], absb, 1.0)
+    Rinv = np.zeros((g, r, r))
+    Rinv[:, np.arange(nb), np.arange(nb)] = binv
+    if ng:
+        Rbg = sgn[:, :, None] * MG[:, bvar, :]
+        Rinv[:, :nb, nb:] = -binv[:, :, None] * np.matmul(Rbg, Rfinv)
+        Rinv[:, nb:, nb:] = Rfinv
+    out = np.empty_like(Rinv)
+    out[:, np.concatenate([bpos, gpos]), :] = Rinv  # R'^{-1} = Pi R^{-1}
+    if not full.all():
+        out[~full] = np.eye(r)
+    return Q1, out, N, full
 
 
 def _tri_solve(R1inv: np.ndarray, v: np.ndarray, transpose: bool = False) -> np.ndarray:
@@ -562,7 +617,7 @@ class ActiveSetProblem:
         # -- stage 1: the multipliers of [E; C_S] (stationarity q = A_S^T [y; z_S]) ----------
         AS = np.concatenate([d.E, d.C[:, si, :]], axis=1)  # (g, ns, nx)
         bS = -np.concatenate([d.e, d.c[:, si]], axis=1)
-        Q1, R1, N1, ok = _qr(np.transpose(AS, (0, 2, 1)))
+        Q1, R1, N1, ok = self.factor(AS, si)
         if d.H is not None:
             return self._evaluate_qp(d, si, wi, AS, bS, (Q1, R1, N1), ok, out)
         return self._evaluate_lp(d, si, wi, AS, bS, (Q1, R1, N1), ok, out)
@@ -601,6 +656,16 @@ class ActiveSetProblem:
         K[:, ns + nx:, :nx] = d.C[:, wi, :]
         beta = -np.concatenate([d.e, d.c[:, si], d.q, d.c[:, wi]], axis=1)
         return K, beta
+
+    def factor(self, A: np.ndarray, crows: np.ndarray):
+        """:func:`_qr` of ``A^T`` for ``A`` (g, ne + k, nx) = ``[E; rows]``, where ``crows``
+        ((k,) int) names the inequality row behind each of the other rows (-1: not one):
+        the bound rows among them (the first on each variable) are pinned
+        (:func:`_qr_pinned`), which leaves a small factorisation."""
+        bv = np.where(crows >= 0, self.bound_variable[np.maximum(crows, 0)], -1)
+        var, first = np.unique(bv, return_index=True)
+        keep = var >= 0
+        return _qr_pinned(np.transpose(A, (0, 2, 1)), self.ne + first[keep], var[keep])
 
     def qp_partition(self, si: np.ndarray):
         """The rows ``si`` of ``S`` split for the null-space solve of a QP: ``(sb, pinned,
@@ -752,8 +817,8 @@ class ActiveSetProblem:
         # -- stage 2: minimum |F|^2 on E x + e = 0, C_S x + c_S = 0, C_W x + c_W = 0 ----------
         A = np.concatenate([AF, d.C[:, wi, :]], axis=1)  # (g, r, nx)
         b = np.concatenate([bF, -d.c[:, wi]], axis=1)
-        Q2, R2, N, full2 = (Q1, R1, N1, ok.copy()) if not wi.size else _qr(
-            np.transpose(A, (0, 2, 1)))
+        crows = np.concatenate([si, np.full(ns - ne - si.size, -1), wi])
+        Q2, R2, N, full2 = (Q1, R1, N1, ok.copy()) if not wi.size else self.factor(A, crows)
         ok = ok & full2
         xp = _mv(Q2, _tri_solve(R2, b, transpose=True))
         nn = nx - r
@@ -1194,7 +1259,7 @@ class ActiveSetProblem:
         if res.factors is not None:
             Qa, Ra, Na = res.factors
         else:
-            Qa, Ra, Na, full = _qr(np.transpose(A, (0, 2, 1)))
+            Qa, Ra, Na, full = self.factor(A, np.concatenate([si, wi]))
             ok = ok & full
         nu = _tri_solve(Ra, _mtv(Qa, Dx))
         if wi.size:  # second-stage multipliers of W clearly positive
@@ -1221,7 +1286,7 @@ class ActiveSetProblem:
             AS = A[:, :ns, :]
             dqg = dq_s.vector()
             t = dqg - (dE_s.rtimes(res.y) + dC_s.rtimes(res.z))  # (g, nx, q)
-            Q1 = Qa if not wi.size else _qr(np.transpose(AS, (0, 2, 1)))[0]
+            Q1 = Qa if not wi.size else self.factor(AS, si)[0]
             miss = np.max(np.abs(t - np.matmul(Q1, _mtm(Q1, t))), axis=1)
             tscale = 1.0 + np.max(np.abs(dqg), axis=1) + np.max(np.abs(t), axis=1)
             broken = miss > 1e-9 * tscale  # (g, q)
