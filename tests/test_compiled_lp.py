@@ -457,3 +457,33 @@ def test_pinned_factorisation_equals_complete_qr(options):
             np.testing.assert_allclose(lam, np.linalg.lstsq(A[i].T, v[i], rcond=None)[0],
                                        atol=1e-11)
         assert (~full).sum() == deficient
+
+
+@pytest.mark.parametrize("name", CRITERIA)
+def test_jacobians_without_the_solve_kept_equal_with_it(name):
+    """``ActiveSetProblem.jacobians`` reuses the row sets the last ``solve_faces`` certified
+    for the very same cases; without them (another batch solved in between, or a point that
+    differs in its last bits) it finds the row sets from the point and its multipliers and
+    evaluates again: the same Jacobians, all of them or some."""
+    cp, eq = problem(invstat.load_model("default"), name)
+    lp = lp_of(cp)
+    assert lp is not None
+    P = np.stack([eq.parameter_vector({"dtr": t, "drot": r}, None)
+                  for t in (-4.0, 0.0, 3.0, 6.0) for r in (-3.0, 0.0, 4.0)], axis=1)
+    idx = [eq.index(k) for k in ("dtr", "pitch_left", "loads.bite_right_first_molar.magnitude")]
+    face, _ = lp.solve_faces(P)
+    assert face.certified.all()
+    Y = lp.stack_many(face.y, face.z)
+    J1, reg1 = lp.jacobians(P, face.x, Y, idx)
+    assert reg1.all()
+    scale = float(np.nanmax(np.abs(J1)))
+    lp.solve_faces(P[:, :2])  # the kept row sets are now another batch's
+    J2, reg2 = lp.jacobians(P, face.x, Y, idx)
+    lp.solve_faces(P)
+    X = face.x.copy()
+    X[[0, 5]] *= 1.0 + 1e-14  # these two cases are not the kept solve's
+    J3, reg3 = lp.jacobians(P, X, Y, idx)
+    for J, reg in ((J2, reg2), (J3, reg3)):
+        np.testing.assert_array_equal(reg, reg1)
+        np.testing.assert_array_equal(np.isnan(J), np.isnan(J1))
+        np.testing.assert_allclose(J, J1, rtol=0, atol=1e-10 * scale, equal_nan=True)

@@ -18,6 +18,7 @@ from test_compiled_lp import assert_fallback, central_difference, problem
 
 import invstat
 from invstat.problem.backends import ActiveSetProblem
+from invstat.problem.backends.active_set import LPData
 from invstat.problem.cases import CaseChunk
 
 NAME = "min_joint_reaction"
@@ -233,3 +234,37 @@ def test_batch_jacobians_ties():
             fd = central_difference(model, NAME, {}, key, 1e-4)
             np.testing.assert_allclose(J[1][:, j], fd, rtol=1e-6,
                                        atol=1e-6 * max(1.0, float(np.max(np.abs(fd)))))
+
+
+def test_sparse_hessian_products_equal_dense():
+    """A Hessian kept as its structural nonzeros (min_joint_reaction's 3 x 3 block per joint)
+    gives the products of the dense matrix: ``H x``, ``H X``, the gradient and scale, the
+    reduced Hessian on the free variables, and the dense matrix itself; ``take`` keeps it."""
+    rng = np.random.default_rng(5)
+    c, nx, m = 7, 9, 4
+    rows = np.repeat(np.arange(3, 9), 3)
+    cols = np.concatenate([np.tile(np.arange(3, 6), 3), np.tile(np.arange(6, 9), 3)])
+    hnz = rng.standard_normal((c, rows.size))
+    dense = np.zeros((c, nx, nx))
+    dense[:, rows, cols] = hnz
+    base = dict(q=rng.standard_normal((c, nx)), E=rng.standard_normal((c, 2, nx)),
+                e=rng.standard_normal((c, 2)), C=rng.standard_normal((c, m, nx)),
+                c=rng.standard_normal((c, m)))
+    sparse = LPData(**base, hnz=hnz, hpattern=(rows, cols))
+    full = LPData(**base, hess=dense)
+    assert sparse.quadratic and full.quadratic and not LPData(**base).quadratic
+    x = rng.standard_normal((c, nx))
+    X = rng.standard_normal((c, nx, 3))
+    free = np.array([0, 2, 4, 5, 7, 8])
+    N = rng.standard_normal((c, free.size, 2))
+    for got, want in ((sparse.hess_times(x), full.hess_times(x)),
+                      (sparse.hess_times(X), full.hess_times(X)),
+                      (sparse.gradient(x), full.gradient(x)),
+                      (sparse.gradient_scale(x), full.gradient_scale(x)),
+                      (sparse.reduced_hessian(free, N), full.reduced_hessian(free, N)),
+                      (sparse.hmax, full.hmax)):
+        np.testing.assert_allclose(got, want, rtol=1e-14, atol=1e-14)
+    np.testing.assert_array_equal(sparse.H, dense)
+    part = sparse.take([1, 4])
+    want = np.einsum("cij,cj->ci", dense[[1, 4]], x[[1, 4]])
+    np.testing.assert_allclose(part.hess_times(x[[1, 4]]), want, rtol=1e-14, atol=1e-14)

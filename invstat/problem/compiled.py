@@ -144,10 +144,14 @@ class CompiledProblem:
                               for i in range(chunk.base.size)])
             return ca.Function("screen", [x], [checks.screen_expression(eq, p=pe)])
 
-        fn = self.memo(("screen", chunk.index, np.asarray(chunk.base, float).tobytes()), build)
+        key = ("screen", chunk.index, np.asarray(chunk.base, float).tobytes())
+        fn = self.memo(key, build)
         c = chunk.n_cases
         Xt = np.asfortranarray(chunk.X.T)
-        g = np.asarray(fn.map(c)(Xt) if c > 1 else fn(Xt[:, 0]), float).ravel()
+        if c > 1:  # the map of a chunk size kept too (building one costs more than a call)
+            g = np.asarray(self.memo((*key, c), lambda: fn.map(c))(Xt), float).ravel()
+        else:
+            g = np.asarray(fn(Xt[:, 0]), float).ravel()
         suspect = ~(g == 0.0)
         if not suspect.any():
             return {}

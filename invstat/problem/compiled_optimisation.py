@@ -509,15 +509,23 @@ class CompiledOptimisation(CompiledProblem):
                           multipliers=np.full((c, form.n_multipliers), np.nan),
                           tie_break=np.zeros(c, bool))
         if keep.size:
+            every = keep.size == c  # (sorted, distinct): keep is 0..c-1, no copies
+            sub = chunk if every else chunk.subset(keep)
             with self._lock:  # one solver state per compiled problem (Dask workers: threads)
-                part = (self._solve_kept_compiled(chunk.subset(keep), jit, threads, wrt)
-                        if self.compiled_lp is not None else self._solve_kept(chunk.subset(keep)))
+                part = (self._solve_kept_compiled(sub, jit, threads, wrt)
+                        if self.compiled_lp is not None else self._solve_kept(sub))
             for name in ("forces", "status", "residual", "nit", "nonunique", "variables",
                          "multipliers", "tie_break"):
-                getattr(out, name)[keep] = getattr(part, name)
+                if every:
+                    setattr(out, name, getattr(part, name))
+                else:
+                    getattr(out, name)[keep] = getattr(part, name)
             assert out.message is not None and part.message is not None
-            for j, i in enumerate(keep):
-                out.message[i] = part.message[j]
+            if every:
+                out.message = list(part.message)
+            else:
+                for j, i in enumerate(keep):
+                    out.message[i] = part.message[j]
             out.fallback = part.fallback
         out.reject(rejected)
         return out

@@ -23,7 +23,9 @@ multipliers of any optimal dual (complementary slackness), and the reported poin
 ``minimise |F|^2  s.t.  E x + e = 0, C_S x + c_S = 0, C_W x + c_W = 0`` (a null-space solve).
 Where ``O`` is one point (the usual vertex) this *is* that vertex. No row is relaxed. The cases
 that share a guess are solved together: one batched inverse of ``[E; C_S]`` for a vertex, else
-one complete QR of ``[E; C_S; C_W]^T`` (its range and null space) and a triangular inverse.
+the range and null space of ``[E; C_S; C_W]^T`` with the bound rows among them pinning their
+variables (:meth:`ActiveSetProblem.factor`: a complete QR of the other rows on the free
+variables only, most of ``S`` being bounds ``F_i >= 0``) and a block-triangular inverse.
 
 **Quadratic objectives** ``1/2 x^T H x + q^T x`` (``H`` PSD; :func:`eligible` takes those whose
 Hessian is structurally zero in the forces, the LP family's ``min_joint_reaction``): every
@@ -100,6 +102,9 @@ GUESSES = 8
 OPEN_CASES = 256
 #: Relative singular value below which a row set is taken as dependent.
 RANK_RTOL = 1e-11
+#: A quadratic objective's Hessian with at most this many structural nonzeros per variable is
+#: kept as its nonzeros (products by scatter), a denser one as a dense matrix
+SPARSE_HESSIAN = 4
 #: Smallest eigenvalue of ``N_F^T N_F`` (orthonormal ``N``) for a unique minimum-norm point.
 NULL_FORCE_RTOL = 1e-10
 #: Eigenvalue of the reduced Hessian, relative to the largest entry of the Hessian, below
@@ -152,9 +157,16 @@ class LPData:
     c : (c, m) float
     norms : (c, m) float
         ``|C_i|_1`` of every row (computed from ``C`` when not given).
-    H : (c, nx, nx) float or None
+    hess : (c, nx, nx) float or None
         The objective's Hessian of a quadratic objective ``1/2 x^T H x + q^T x`` (None: a
-        linear objective).
+        linear objective, or a sparse Hessian given by ``hnz``).
+    hmax : (c,) float or None
+        ``max |H_ij|`` (computed from the Hessian when not given).
+    hnz : (c, k) float or None
+        The structural nonzeros of a sparse Hessian (``min_joint_reaction``'s: a 3 x 3 block
+        per joint) at ``hpattern``, kept without the dense matrix (:meth:`hess_times`).
+    hpattern : ((k,) int, (k,) int) or None
+        Their rows and columns.
     """
 
     q: np.ndarray
@@ -163,15 +175,60 @@ class LPData:
     C: np.ndarray
     c: np.ndarray
     norms: np.ndarray | None = None
-    H: np.ndarray | None = None
-    #: (c,) float: ``max |H_ij|`` (computed from ``H`` when not given)
+    hess: np.ndarray | None = None
     hmax: np.ndarray | None = None
+    hnz: np.ndarray | None = None
+    hpattern: tuple[np.ndarray, np.ndarray] | None = None
 
     def __post_init__(self):
         if self.norms is None:
             object.__setattr__(self, "norms", np.abs(self.C).sum(axis=2))
-        if self.H is not None and self.hmax is None:
-            object.__setattr__(self, "hmax", np.max(np.abs(self.H), axis=(1, 2)))
+        if self.hmax is None and self.hnz is not None:
+            object.__setattr__(self, "hmax", np.max(np.abs(self.hnz), axis=1, initial=0.0))
+        elif self.hmax is None and self.hess is not None:
+            object.__setattr__(self, "hmax", np.max(np.abs(self.hess), axis=(1, 2)))
+
+    @property
+    def quadratic(self) -> bool:
+        """Whether the objective is quadratic (a Hessian, dense or sparse)."""
+        return self.hess is not None or self.hnz is not None
+
+    @property
+    def H(self) -> np.ndarray | None:
+        """(c, nx, nx) float or None: the dense Hessian (built once from :attr:`hnz` when
+        only the nonzeros are kept)."""
+        if self.hess is None and self.hnz is not None:
+            assert self.hpattern is not None
+            rows, cols = self.hpattern
+            nx = self.q.shape[1]
+            dense = np.zeros((self.n_cases, nx, nx))
+            dense[:, rows, cols] = self.hnz
+            object.__setattr__(self, "hess", dense)
+        return self.hess
+
+    def hess_times(self, X: np.ndarray) -> np.ndarray:
+        """``H X`` for ``X`` (c, nx) or (c, nx, k) of a quadratic objective (from the
+        nonzeros where only they are kept: a 0/1 scatter of ``H_rc X_c``)."""
+        if self.hnz is None:
+            assert self.hess is not None
+            return _mv(self.hess, X) if X.ndim == 2 else np.matmul(self.hess, X)
+        assert self.hpattern is not None
+        rows, cols = self.hpattern
+        R = np.zeros((X.shape[1], rows.size))
+        R[rows, np.arange(rows.size)] = 1.0
+        if X.ndim == 2:  # (a stack of products, not one large one: no BLAS threads)
+            return _mv(R[None], self.hnz * X[:, cols])
+        return np.matmul(R, self.hnz[:, :, None] * X[:, cols, :])
+
+    def reduced_hessian(self, free: np.ndarray, N: np.ndarray) -> np.ndarray:
+        """``N^T H_ff N`` ((c, k, k)) on the variables ``free`` ((f,) int) for ``N`` (c, f,
+        k) of a quadratic objective."""
+        if self.hnz is None:
+            assert self.hess is not None
+            return _mtm(N, np.matmul(self.hess[:, free[:, None], free], N))
+        Nx = np.zeros((N.shape[0], self.q.shape[1], N.shape[2]))
+        Nx[:, free, :] = N
+        return _mtm(N, self.hess_times(Nx)[:, free, :])
 
     @property
     def row_norms(self) -> np.ndarray:
@@ -185,24 +242,26 @@ class LPData:
 
     def take(self, rows) -> LPData:
         return LPData(self.q[rows], self.E[rows], self.e[rows], self.C[rows], self.c[rows],
-                      self.row_norms[rows], None if self.H is None else self.H[rows],
-                      None if self.hmax is None else self.hmax[rows])
+                      self.row_norms[rows], None if self.hess is None else self.hess[rows],
+                      None if self.hmax is None else self.hmax[rows],
+                      None if self.hnz is None else self.hnz[rows], self.hpattern)
 
     def gradient(self, x: np.ndarray) -> np.ndarray:
         """(c, nx) float: the objective's gradient ``q + H x`` at ``x`` ((c, nx))."""
-        return self.q if self.H is None else self.q + _mv(self.H, x)
+        return self.q + self.hess_times(x) if self.quadratic else self.q
 
-    def gradient_scale(self, x: np.ndarray) -> np.ndarray:
+    def gradient_scale(self, x: np.ndarray, grad: np.ndarray | None = None) -> np.ndarray:
         """(c,) float: the scale of the gradient's terms at ``x`` ((c, nx)), the floor of the
         multiplier scale (:func:`~invstat.problem.kkt.multiplier_scale`): ``|q|_inf`` of an
         LP, and ``max(|q + H x|_inf, |H|_max max(1, |x|_inf))`` of a QP, whose gradient may
         vanish at the optimum (``min_joint_reaction`` with zero reactions) while its
-        multipliers are rounding noise."""
-        if self.H is None:
+        multipliers are rounding noise. ``grad``: :meth:`gradient` at ``x`` if known."""
+        if not self.quadratic:
             return np.max(np.abs(self.q), axis=1)
         assert self.hmax is not None
         xs = np.maximum(1.0, np.max(np.abs(x), axis=1))
-        return np.maximum(np.max(np.abs(self.gradient(x)), axis=1), self.hmax * xs)
+        g = self.gradient(x) if grad is None else grad
+        return np.maximum(np.max(np.abs(g), axis=1), self.hmax * xs)
 
 
 @dataclass
@@ -454,6 +513,11 @@ class ActiveSetProblem:
         self._c_rows = np.zeros((crow.size, self._patterns[3][0]))
         self._c_rows[np.arange(crow.size), crow] = 1.0
         self._h_slice = slice(start + crow.size + self._patterns[4][2].size, None)
+        hrow, hcol = self._patterns[5][2], self._patterns[5][3]
+        #: the pattern of a sparse Hessian (at most SPARSE_HESSIAN nonzeros per variable),
+        #: whose data is kept as its nonzeros (:attr:`LPData.hnz`); None: dense, or linear
+        self._hpattern = ((hrow, hcol) if self.quadratic
+                          and hrow.size <= SPARSE_HESSIAN * form.nx else None)
         # the bound rows: inequality rows with one structural nonzero (F_i >= 0, F_i <= Fmax_i)
         ccol = self._patterns[3][3]
         counts = np.bincount(crow, minlength=self._patterns[3][0])
@@ -545,7 +609,8 @@ class ActiveSetProblem:
         """:class:`LPData` from ``(c, L)`` packed nonzeros (the kernel's first output)."""
         c = packed.shape[0]
         arrays, r0 = [], 0
-        for nr, nc, rows, cols in self._patterns[:6 if self.quadratic else 5]:
+        sparse = self._hpattern is not None
+        for nr, nc, rows, cols in self._patterns[:5 if sparse or not self.quadratic else 6]:
             a = np.zeros((c, nr * nc))
             a[:, rows * nc + cols] = packed[:, r0:r0 + rows.size]
             r0 += rows.size
@@ -553,9 +618,11 @@ class ActiveSetProblem:
         q, E, e, C, c0 = arrays[:5]
         return LPData(q=q[:, :, 0], E=E, e=e[:, :, 0], C=C, c=c0[:, :, 0],
                       norms=np.abs(packed[:, self._c_slice]) @ self._c_rows,
-                      H=arrays[5] if self.quadratic else None,
+                      hess=arrays[5] if self.quadratic and not sparse else None,
                       hmax=(np.max(np.abs(packed[:, self._h_slice]), axis=1)
-                            if self.quadratic else None))
+                            if self.quadratic else None),
+                      hnz=packed[:, self._h_slice].copy() if sparse else None,
+                      hpattern=self._hpattern)
 
     def unpack_derivatives(self, dpacked: np.ndarray, q: int, drows: np.ndarray,
                            ) -> list[SparseDerivative]:
@@ -599,11 +666,11 @@ class ActiveSetProblem:
         ns, r = ne + si.size, ne + si.size + wi.size
         if r > nx or g == 0:
             return out
-        if ns == nx and not wi.size and d.H is None:
+        if ns == nx and not wi.size and not d.quadratic:
             vertex = self._vertex(d, si, out)
             if vertex is not None:
                 return vertex
-        if d.H is not None and not wi.size:
+        if d.quadratic and not wi.size:
             return self._pinned_solve(d, si, out)
         return self._evaluate_general(d, S, W)
 
@@ -618,7 +685,7 @@ class ActiveSetProblem:
         AS = np.concatenate([d.E, d.C[:, si, :]], axis=1)  # (g, ns, nx)
         bS = -np.concatenate([d.e, d.c[:, si]], axis=1)
         Q1, R1, N1, ok = self.factor(AS, si)
-        if d.H is not None:
+        if d.quadratic:
             return self._evaluate_qp(d, si, wi, AS, bS, (Q1, R1, N1), ok, out)
         return self._evaluate_lp(d, si, wi, AS, bS, (Q1, R1, N1), ok, out)
 
@@ -629,9 +696,7 @@ class ActiveSetProblem:
         Q1, R1, N1 = factors
         ns, nx = AS.shape[1], self.nx
         lam = _tri_solve(R1, _mtv(Q1, d.q))
-        qscale = 1.0 + np.max(np.abs(d.q), axis=1)
-        stat = np.max(np.abs(_mtv(AS, lam) - d.q), axis=1) / qscale
-        ok &= stat <= tol.KKT_RTOL
+        ok &= _stationarity(_mtv(AS, lam), d.q) <= tol.KKT_RTOL
         zS = lam[:, ne:]
         norms = d.row_norms  # (g, m)
         ok &= _strong(np.max(np.abs(d.q), axis=1), norms, si, zS)
@@ -697,42 +762,44 @@ class ActiveSetProblem:
             return self._evaluate_general(d, out.S[0], out.W[0])
         sb, pinned, sg, free = part
         g = d.n_cases
-        H = d.H
         cb = d.C[:, sb, pinned]  # (g, nb): the bound rows' coefficients
+        cbs = np.where(cb != 0.0, cb, 1.0)
         x = np.zeros((g, nx))
-        x[:, pinned] = -d.c[:, sb] / np.where(cb != 0.0, cb, 1.0)
-        A = np.concatenate([d.E, d.C[:, sg, :]], axis=1)  # (g, ng, nx)
+        x[:, pinned] = -d.c[:, sb] / cbs
+        A = d.E if not sg.size else np.concatenate([d.E, d.C[:, sg, :]], axis=1)  # (g, ng, nx)
+        # (x is zero off the pinned variables: A x = A_P x_P, one product without a gather)
+        b = -(d.e if not sg.size else np.concatenate([d.e, d.c[:, sg]], axis=1)) - _mv(A, x)
         Af = A[:, :, free]
-        b = -np.concatenate([d.e, d.c[:, sg]], axis=1) - _mv(A[:, :, pinned], x[:, pinned])
         Q1, R1, N1, full = _qr(np.transpose(Af, (0, 2, 1)))
         regular = full & np.all(cb != 0.0, axis=1)
         xf = _mv(Q1, _tri_solve(R1, b, transpose=True))
         nn1 = N1.shape[2]
         if nn1:
-            assert H is not None
-            Hff = H[:, free][:, :, free]
-            Hr = _mtm(N1, np.matmul(Hff, N1))
+            Hr = d.reduced_hessian(free, N1)
             Hr = 0.5 * (Hr + np.swapaxes(Hr, 1, 2))
             assert d.hmax is not None
             hscale = np.maximum(d.hmax, 1e-300)
             regular &= np.linalg.eigvalsh(Hr)[:, 0] > HESS_RTOL * hscale
             Hri = np.linalg.inv(np.where(regular[:, None, None], Hr, np.eye(nn1)[None]))
-            gf = _mv(Hff, xf) + _mv(H[:, free][:, :, pinned], x[:, pinned]) + d.q[:, free]
+            x[:, free] = xf
+            gf = d.gradient(x)[:, free]  # H_ff x_p + H_fP x_P + q_f
             xf = xf - _mv(N1, _mv(Hri, _mtv(N1, gf)))
         else:
             Hri = np.zeros((g, 0, 0))
         x[:, free] = xf
         grad = d.gradient(x)
         lam_g = _tri_solve(R1, _mtv(Q1, grad[:, free]))
-        z_b = (grad[:, pinned] - _mtv(A[:, :, pinned], lam_g)) / np.where(cb != 0.0, cb, 1.0)
+        z_b = (grad[:, pinned] - _mtv(A[:, :, pinned], lam_g)) / cbs
         # [y; z_S] in the order of si
         lam = np.empty((g, ne + si.size))
         lam[:, :ne] = lam_g[:, :ne]
         pos = {int(r): k for k, r in enumerate(si)}
         lam[:, [ne + pos[int(r)] for r in sg]] = lam_g[:, ne:]
         lam[:, [ne + pos[int(r)] for r in sb]] = z_b
-        AS = np.concatenate([d.E, d.C[:, si, :]], axis=1)
-        self._certify(d, AS, x, lam, grad, d.gradient_scale(x), si, regular, out)
+        # stationarity: the pinned variables' rows hold by the construction of z_b, the free
+        # ones' are the residual of the least-squares multipliers
+        self._certify(d, _stationarity(_mtv(Af, lam_g), grad[:, free], grad), x, lam,
+                      d.gradient_scale(x, grad), si, regular, out)
         out.factors = (Q1, R1, N1, Hri)
         if not regular.all():
             rest = np.flatnonzero(~regular)
@@ -774,9 +841,8 @@ class ActiveSetProblem:
             kplus = np.zeros(g, np.intp)
         grad = d.gradient(x0)
         lam = _tri_solve(R1, _mtv(Q1, grad))
-        gscale = 1.0 + np.max(np.abs(grad), axis=1)
-        ok &= np.max(np.abs(_mtv(AS, lam) - grad), axis=1) / gscale <= tol.KKT_RTOL
-        ok &= _strong(d.gradient_scale(x0), d.row_norms, si, lam[:, ne:])
+        ok &= _stationarity(_mtv(AS, lam), grad) <= tol.KKT_RTOL
+        ok &= _strong(d.gradient_scale(x0, grad), d.row_norms, si, lam[:, ne:])
         for k in np.unique(kplus):
             rows = np.flatnonzero(kplus == k)
             # eigh sorts ascending: the positive eigenvalues are the last k
@@ -898,19 +964,19 @@ class ActiveSetProblem:
         lam = _mtv(Ainv, d.q)
         cond = (np.max(np.sum(np.abs(A), axis=1), axis=1)
                 * np.max(np.sum(np.abs(Ainv), axis=1), axis=1))
-        self._certify(d, A, x, lam, d.q, np.max(np.abs(d.q), axis=1), si,
-                      cond * RANK_RTOL < 1.0, out)
+        self._certify(d, _stationarity(_mtv(A, lam), d.q), x, lam,
+                      np.max(np.abs(d.q), axis=1), si, cond * RANK_RTOL < 1.0, out)
         out.inverse = Ainv
         return out
 
-    def _certify(self, d: LPData, AS, x, lam, grad, gscale, si, ok, out: FaceSolutions) -> None:
+    def _certify(self, d: LPData, stat, x, lam, gscale, si, ok, out: FaceSolutions) -> None:
         """The certificate of points ``x`` ((g, nx)) on ``S`` without ``W`` rows into ``out``:
-        stationarity ``[E; C_S]^T lam = grad`` (``AS``, ``lam`` (g, ne + |S|)), the multipliers
-        of ``S`` strong (``gscale``: :meth:`LPData.gradient_scale`), every other row feasible;
-        ``ok`` (g,) bool: the factorisation's own condition."""
+        stationarity ``[E; C_S]^T lam = grad`` (``stat`` (g,): :func:`_stationarity`; ``lam``
+        (g, ne + |S|)), the multipliers of ``S`` strong (``gscale``:
+        :meth:`LPData.gradient_scale`), every other row feasible; ``ok`` (g,) bool: the
+        factorisation's own condition."""
         ne, m = self.ne, self.m
-        ok = ok & (np.max(np.abs(_mtv(AS, lam) - grad), axis=1)
-                   / (1.0 + np.max(np.abs(grad), axis=1)) <= tol.KKT_RTOL)
+        ok = ok & (stat <= tol.KKT_RTOL)
         norms = d.row_norms
         ok &= _strong(gscale, norms, si, lam[:, ne:])
         free = np.ones(m, bool)
@@ -1019,7 +1085,7 @@ class ActiveSetProblem:
             res = self.evaluate(d if rows.size == d.n_cases else d.take(rows), S, W)
             got = res.certified
             if got.any():
-                sub = _rows(res, got)
+                sub = res if got.all() else _rows(res, got)
                 out.put(rows[got], sub)
                 groups.append((rows[got], S, W, sub))
                 self.remember(S, W)
@@ -1177,18 +1243,11 @@ class ActiveSetProblem:
                 np.ascontiguousarray(P[list(kernel.inputs)][:, rows].T), threads)
             d = self.unpack(packed)
         parts_all = self.unpack_derivatives(dpacked, q, kernel.drows)
-        _, Z = self._kind_multipliers_many(Y[rows])
         Xs = X[rows]
         norms = d.row_norms
-        share = Z * norms
-        mscale = np.maximum(d.gradient_scale(Xs),
-                            np.max(np.abs(share), axis=1))
-        S = share > tol.DEGENERATE_RTOL * mscale[:, None]
         vals = _mv(d.C, Xs) + d.c
         xscale = np.maximum(1.0, np.max(np.abs(Xs), axis=1))
         rscale = np.maximum(1.0, norms * xscale[:, None])
-        W = ~S & (vals <= tol.ACTIVE_RTOL * rscale)
-        near = ~S & ~W & (vals <= tol.NEAR_ACTIVE_RTOL * rscale)
         # the row sets the last solve certified for these very cases: no second evaluation
         covered = np.zeros(c, bool)
         for case_rows, Sg, Wg, res in self._cached_groups(P):
@@ -1208,19 +1267,30 @@ class ActiveSetProblem:
             J[case_rows[same][ok]] = dx[ok]
             regular[case_rows[same][ok]] = True
             covered[case_rows[same]] = True
+        todo = np.flatnonzero(~covered[rows])  # positions in rows
+        if not todo.size:
+            return J, regular
+        # the other cases: their row sets by the rule of sets_from, grouped
+        _, Z = self._kind_multipliers_many(Y[rows[todo]])
+        share = Z * norms[todo]
+        dt = d if todo.size == rows.size else d.take(todo)
+        mscale = np.maximum(dt.gradient_scale(Xs[todo]), np.max(np.abs(share), axis=1))
+        S = share > tol.DEGENERATE_RTOL * mscale[:, None]
+        below = vals[todo] <= tol.ACTIVE_RTOL * rscale[todo]
+        W = ~S & below
+        near = ~S & ~W & (vals[todo] <= tol.NEAR_ACTIVE_RTOL * rscale[todo])
         keys = np.packbits(np.concatenate([S, W], axis=1), axis=1)
         _, first, inverse = np.unique(keys.view(np.dtype((np.void, keys.shape[1]))).ravel(),
                                       return_index=True, return_inverse=True)
-        whole = first.size == 1 and not covered.any()
+        whole = first.size == 1 and todo.size == rows.size
         for u, f in enumerate(first):
-            grp = (np.arange(rows.size) if whole
-                   else np.flatnonzero((inverse.ravel() == u) & ~covered[rows]))
-            if not grp.size:
-                continue
+            at = np.arange(todo.size) if first.size == 1 else np.flatnonzero(
+                inverse.ravel() == u)  # positions in todo
+            grp = todo[at]  # positions in rows
             Sg, Wg = S[f], W[f]
             dg = d if whole else d.take(grp)
             res = self.evaluate(dg, Sg, Wg)
-            ok = res.certified & ~near[grp].any(axis=1)
+            ok = res.certified & ~near[at].any(axis=1)
             ok &= (np.max(np.abs(res.x - Xs[grp]), axis=1, initial=0.0)
                    <= 1e-9 * xscale[grp])
             if not ok.any():
@@ -1234,7 +1304,7 @@ class ActiveSetProblem:
     def _group_jacobian(self, dg: LPData, res: FaceSolutions, Sg, Wg, ok, norms, parts):
         """``dx/dp`` ((g, nx, q)) of cases that share the row sets ``Sg``, ``Wg`` (their data
         ``dg``, evaluation ``res``, derivatives ``parts``) and the updated regularity ``ok``."""
-        if dg.H is not None:
+        if dg.quadratic:
             return self._group_jacobian_qp(dg, res, Sg, Wg, ok, norms, parts)
         nx, ne, m = self.nx, self.ne, self.m
         fi = self.force_index
@@ -1310,14 +1380,12 @@ class ActiveSetProblem:
         cb = dg.C[:, sb, pinned]
         dx = np.zeros((dg.n_cases, nx, rho_a.shape[2]))
         dx[:, pinned, :] = rho_a[:, ib, :] / np.where(cb != 0.0, cb, 1.0)[:, :, None]
-        A = np.concatenate([dg.E, dg.C[:, sg, :]], axis=1)
-        rg = rho_a[:, ig, :] - np.matmul(A[:, :, pinned], dx[:, pinned, :])
+        A = dg.E if not sg.size else np.concatenate([dg.E, dg.C[:, sg, :]], axis=1)
+        rg = rho_a[:, ig, :] - np.matmul(A, dx)  # dx is zero off the pinned variables
         dxf = np.matmul(Q1, _tri_solve(R1, rg, transpose=True))
         if N1.shape[2]:
-            assert dg.H is not None
-            Hf = dg.H[:, free, :]
-            rH = (rho_h[:, free, :] - np.matmul(Hf[:, :, free], dxf)
-                  - np.matmul(Hf[:, :, pinned], dx[:, pinned, :]))
+            dx[:, free, :] = dxf
+            rH = (rho_h - dg.hess_times(dx))[:, free, :]
             dxf = dxf + np.matmul(N1, np.matmul(Hri, _mtm(N1, rH)))
         dx[:, free, :] = dxf
         return dx
@@ -1339,7 +1407,7 @@ class ActiveSetProblem:
         nx, ne, m = self.nx, self.ne, self.m
         fi = self.force_index
         dq_s, dE_s, de_s, dC_s, dc_s, dH_s = parts
-        assert dg.H is not None
+        assert dg.quadratic
         si, wi = np.flatnonzero(Sg), np.flatnonzero(Wg)
         ns, nw = ne + si.size, wi.size
         nz = nx + ns
@@ -1463,6 +1531,15 @@ class ActiveSetProblem:
         rscale = np.maximum(1.0, norms * max(1.0, float(np.max(np.abs(x), initial=0.0))))
         comp = float(np.max(np.minimum(np.abs(vals) / rscale, share / mscale), initial=0.0))
         return max(prim, dual, comp, abs(float(z @ vals)) / (1.0 + abs(fun)))
+
+
+def _stationarity(atl: np.ndarray, grad: np.ndarray, whole: np.ndarray | None = None,
+                  ) -> np.ndarray:
+    """(g,) float: the relative stationarity residual ``max |A^T lam - grad| / (1 + max
+    |grad|)`` from ``atl = A^T lam`` and ``grad`` ((g, n), the rows checked), scaled by the
+    ``whole`` gradient ((g, nx); default ``grad``); the certificate asks ``<= KKT_RTOL``."""
+    scale = grad if whole is None else whole
+    return np.max(np.abs(atl - grad), axis=1) / (1.0 + np.max(np.abs(scale), axis=1))
 
 
 def _strong(gscale: np.ndarray, norms: np.ndarray, si: np.ndarray, zS: np.ndarray
