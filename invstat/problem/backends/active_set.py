@@ -617,7 +617,7 @@ class ActiveSetProblem:
             arrays.append(a.reshape(c, nr, nc))
         q, E, e, C, c0 = arrays[:5]
         return LPData(q=q[:, :, 0], E=E, e=e[:, :, 0], C=C, c=c0[:, :, 0],
-                      norms=np.abs(packed[:, self._c_slice]) @ self._c_rows,
+                      norms=_mv(self._c_rows.T[None], np.abs(packed[:, self._c_slice])),
                       hess=arrays[5] if self.quadratic and not sparse else None,
                       hmax=(np.max(np.abs(packed[:, self._h_slice]), axis=1)
                             if self.quadratic else None),
