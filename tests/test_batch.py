@@ -12,6 +12,7 @@ import invstat
 from invstat.batch.batch import iter_batches, jacobian_batch, solve_batch
 from invstat.errors import InvstatWarning, OptionError, PlanError
 from invstat.problem import jit
+from invstat.problem.cases import CaseChunk
 
 RTOL = 1e-10
 
@@ -319,3 +320,15 @@ def test_jacobian_batch_structural_zeros_are_zero():
         assert np.all(arr[:, :, 0] == 0.0)
         s = invstat.sensitivity("default", "spring", plan={"dtr": 10.0}, params=wrt)
         np.testing.assert_allclose(arr[1], s.jacobian, rtol=1e-12, atol=1e-12)
+
+
+def test_a_chunk_builds_its_parameters_once_read_only():
+    """``CaseChunk.P``: every case's parameter vector, column-major, built once (the solve and
+    its derivatives share it, and the solver's caches recognise it by identity) and
+    read-only, so that no one can change the cases behind those caches."""
+    chunk = CaseChunk((1, 3), ("a", "b"), np.arange(5.0), np.array([[10.0, 30.0], [11.0, 31.0]]))
+    P = chunk.P
+    assert P is chunk.P and P.flags.f_contiguous
+    np.testing.assert_array_equal(P, [[0, 0], [10, 11], [2, 2], [30, 31], [4, 4]])
+    with pytest.raises(ValueError, match="read-only"):
+        P[0, 0] = 1.0

@@ -9,6 +9,7 @@ one row per case.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
 
@@ -42,12 +43,14 @@ class CaseChunk:
     def n_cases(self) -> int:
         return int(self.X.shape[0])
 
-    @property
+    @cached_property
     def P(self) -> np.ndarray:
-        """(n_p, c) float, column-major: every case's full parameter vector (casadi's layout)."""
-        P = np.repeat(np.asarray(self.base, float)[:, None], self.n_cases, axis=1)
-        P[list(self.index), :] = self.X.T
-        return np.asfortranarray(P)
+        """(n_p, c) float, column-major: every case's full parameter vector (casadi's layout);
+        built once per chunk and read-only (the solve and its derivatives share it)."""
+        Pt = np.repeat(np.asarray(self.base, float)[None, :], self.n_cases, axis=0)
+        Pt[:, list(self.index)] = self.X
+        Pt.flags.writeable = False
+        return Pt.T
 
     def parameters(self, i: int) -> np.ndarray:
         """(n_p,) float: the full parameter vector of case ``i``."""

@@ -226,9 +226,12 @@ class LPData:
         if self.hnz is None:
             assert self.hess is not None
             return _mtm(N, np.matmul(self.hess[:, free[:, None], free], N))
-        Nx = np.zeros((N.shape[0], self.q.shape[1], N.shape[2]))
-        Nx[:, free, :] = N
-        return _mtm(N, self.hess_times(Nx)[:, free, :])
+        assert self.hpattern is not None
+        rows, cols = self.hpattern
+        at = np.full(self.q.shape[1], -1)
+        at[free] = np.arange(free.size)
+        keep = (at[rows] >= 0) & (at[cols] >= 0)  # sum_k h_k N[r_k]^T N[c_k] on the free ones
+        return _mtm(self.hnz[:, keep, None] * N[:, at[rows[keep]], :], N[:, at[cols[keep]], :])
 
     @property
     def row_norms(self) -> np.ndarray:
@@ -371,6 +374,24 @@ class SparseDerivative:
         out[:, self.rows, :] = self.values
         return out
 
+    # in place, nothing to do without nonzeros (most derivatives of a batch's data are empty)
+    def add_vector(self, out: np.ndarray) -> None:
+        """``out += dM`` of a one-column matrix (``out`` (c, nr, q))."""
+        if self.rows.size:
+            out[:, self.rows, :] += self.values
+
+    def add_times(self, out: np.ndarray, x: np.ndarray, sign: float = 1.0) -> None:
+        """``out += sign dM x`` (``out`` (c, nr, q), ``x`` (c, nc))."""
+        if self.rows.size:
+            v = self.times(x)
+            out += v if sign == 1.0 else sign * v
+
+    def add_rtimes(self, out: np.ndarray, v: np.ndarray, sign: float = 1.0) -> None:
+        """``out += sign dM^T v`` (``out`` (c, nc, q), ``v`` (c, nr))."""
+        if self.rows.size:
+            w = self.rtimes(v)
+            out += w if sign == 1.0 else sign * w
+
 
 def _qr(Mt: np.ndarray):
     """Complete QR of ``(g, nx, r)`` matrices ``Mt = [Q1 Q2] [R1; 0]``: ``Q1`` (g, nx, r) spans
@@ -382,7 +403,7 @@ def _qr(Mt: np.ndarray):
     Q, R = np.linalg.qr(Mt, mode="complete")
     R1 = R[:, :r, :]
     full = _full_rank(np.abs(np.diagonal(R1, axis1=1, axis2=2)))
-    R1inv = np.linalg.inv(np.where(full[:, None, None], R1, np.eye(r)[None]))
+    R1inv = _upper_inverse(np.where(full[:, None, None], R1, np.eye(r)[None]))
     return Q[:, :, :r], R1inv, Q[:, :, r:], full
 
 
@@ -423,7 +444,7 @@ def _qr_pinned(Mt: np.ndarray, bpos: np.ndarray, bvar: np.ndarray):
         Rf1 = Rf[:, :ng, :]
         dg = np.concatenate([absb, np.abs(np.diagonal(Rf1, axis1=1, axis2=2))], axis=1)
         full = _full_rank(dg)
-        Rfinv = np.linalg.inv(np.where(full[:, None, None], Rf1, np.eye(ng)[None]))
+        Rfinv = _upper_inverse(np.where(full[:, None, None], Rf1, np.eye(ng)[None]))
         Q1[:, free, nb:] = Qf[:, :, :ng]
         N[:, free, :] = Qf[:, :, ng:]
     else:
@@ -441,6 +462,52 @@ def _qr_pinned(Mt: np.ndarray, bpos: np.ndarray, bvar: np.ndarray):
     if not full.all():
         out[~full] = np.eye(r)
     return Q1, out, N, full
+
+
+#: Largest order of the small factorisations written out over the cases (below: LAPACK)
+SMALL_ORDER = 8
+
+
+def _upper_inverse(R: np.ndarray) -> np.ndarray:
+    """``R^{-1}`` of upper triangular ``R`` (g, r, r) with a nonzero diagonal: back
+    substitution over all cases at once for ``r <= SMALL_ORDER`` (a batched LAPACK inverse
+    costs a call per case), else ``np.linalg.inv``."""
+    r = R.shape[1]
+    if r > SMALL_ORDER:
+        return np.linalg.inv(R)
+    X = np.zeros_like(R)
+    d = 1.0 / np.diagonal(R, axis1=1, axis2=2)  # (g, r)
+    for j in range(r):
+        X[:, j, j] = d[:, j]
+        for i in range(j - 1, -1, -1):
+            X[:, i, j] = -np.einsum("gk,gk->g", R[:, i, i + 1:j + 1],
+                                    X[:, i + 1:j + 1, j]) * d[:, i]
+    return X
+
+
+def _spd_inverse(A: np.ndarray, floor: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(A^{-1}, regular)`` of symmetric ``A`` (g, k, k): ``regular`` (g,) where ``A`` is
+    positive definite with every eigenvalue above ``floor`` (g,), shown by its Cholesky factor
+    and ``|A^{-1}|_F < 1 / floor`` (``|A^{-1}|_F >= 1 / lambda_min``: a sufficient test, so a
+    case it leaves out has an eigenvalue within ``sqrt(k)`` of the floor); the identity stands
+    in where not. Written out over all cases for ``k <= SMALL_ORDER``, else ``eigvalsh`` (the
+    exact rule) and ``np.linalg.inv``."""
+    g, k, _ = A.shape
+    if k > SMALL_ORDER:
+        ok = np.linalg.eigvalsh(A)[:, 0] > floor
+        return np.linalg.inv(np.where(ok[:, None, None], A, np.eye(k)[None])), ok
+    L = np.zeros_like(A)
+    ok = np.ones(g, bool)
+    for j in range(k):
+        piv = A[:, j, j] - np.einsum("gk,gk->g", L[:, j, :j], L[:, j, :j])
+        ok &= piv > 0.0
+        L[:, j, j] = np.sqrt(np.where(ok, piv, 1.0))
+        for i in range(j + 1, k):
+            L[:, i, j] = (A[:, i, j] - np.einsum("gk,gk->g", L[:, i, :j], L[:, j, :j])) / L[:, j, j]
+    Linv = np.swapaxes(_upper_inverse(np.swapaxes(L, 1, 2)), 1, 2)  # (L^T)^{-1} = (L^{-1})^T
+    Ainv = _mtm(Linv, Linv)
+    ok &= np.sqrt(np.einsum("gij,gij->g", Ainv, Ainv)) * floor < 1.0
+    return np.where(ok[:, None, None], Ainv, np.eye(k)[None]), ok
 
 
 def _tri_solve(R1inv: np.ndarray, v: np.ndarray, transpose: bool = False) -> np.ndarray:
@@ -587,7 +654,7 @@ class ActiveSetProblem:
         d = self.unpack(outs[0])
         if len(outs) > 1:
             with self._lock:
-                self._evaluated = (np.array(P, float), kernel, d, outs[1])
+                self._evaluated = (_frozen(P), kernel, d, outs[1])
         return d
 
     def _kept_evaluation(self, P: np.ndarray, kernel: Kernel, rows: np.ndarray):
@@ -596,8 +663,7 @@ class ActiveSetProblem:
         used once (the chunk's data is not kept after its derivatives)."""
         with self._lock:
             kept = self._evaluated
-            if (kept is None or kept[1] is not kernel or kept[0].shape != P.shape
-                    or not np.array_equal(kept[0], P)):
+            if kept is None or kept[1] is not kernel or not _same(kept[0], P):
                 return None
             self._evaluated = None
         _, _, d, dpacked = kept
@@ -722,6 +788,26 @@ class ActiveSetProblem:
         beta = -np.concatenate([d.e, d.c[:, si], d.q, d.c[:, wi]], axis=1)
         return K, beta
 
+    def row_values(self, d: LPData, x: np.ndarray) -> np.ndarray:
+        """``C x + c`` ((g, m)) at ``x`` ((g, nx)): a bound row's from its one nonzero (the
+        same value: its other entries are zeros), the general rows' by products; every row of
+        a case whose ``x`` is not finite is NaN, as the product gives."""
+        bound = np.flatnonzero(self.bound_variable >= 0)
+        if not bound.size:
+            return _mv(d.C, x) + d.c
+        v = self.bound_variable[bound]
+        if bound.size == self.m:
+            vals = d.C[:, bound, v] * x[:, v] + d.c
+        else:
+            general = np.flatnonzero(self.bound_variable < 0)
+            vals = np.empty_like(d.c)
+            vals[:, bound] = d.C[:, bound, v] * x[:, v] + d.c[:, bound]
+            vals[:, general] = _mv(d.C[:, general, :], x) + d.c[:, general]
+        bad = ~np.isfinite(x).all(axis=1)
+        if bad.any():
+            vals[bad] = np.nan
+        return vals
+
     def factor(self, A: np.ndarray, crows: np.ndarray):
         """:func:`_qr` of ``A^T`` for ``A`` (g, ne + k, nx) = ``[E; rows]``, where ``crows``
         ((k,) int) names the inequality row behind each of the other rows (-1: not one):
@@ -779,8 +865,8 @@ class ActiveSetProblem:
             Hr = 0.5 * (Hr + np.swapaxes(Hr, 1, 2))
             assert d.hmax is not None
             hscale = np.maximum(d.hmax, 1e-300)
-            regular &= np.linalg.eigvalsh(Hr)[:, 0] > HESS_RTOL * hscale
-            Hri = np.linalg.inv(np.where(regular[:, None, None], Hr, np.eye(nn1)[None]))
+            Hri, pd = _spd_inverse(Hr, HESS_RTOL * hscale)
+            regular &= pd
             x[:, free] = xf
             gf = d.gradient(x)[:, free]  # H_ff x_p + H_fP x_P + q_f
             xf = xf - _mv(N1, _mv(Hri, _mtv(N1, gf)))
@@ -911,7 +997,7 @@ class ActiveSetProblem:
             ok &= ~bad
         # primal feasibility of the other rows
         free = ~(S | W)
-        vals, rscale, violated = _feasible(d, norms, x, free)
+        vals, rscale, violated = _feasible(self.row_values(d, x), norms, x, free)
         ok &= (violated < 0) & np.all(np.isfinite(x), axis=1)
         # non-unique: the generators of the tangent cone of O at x, followed until a row binds
         nonunique = np.zeros(g, bool)
@@ -981,7 +1067,7 @@ class ActiveSetProblem:
         ok &= _strong(gscale, norms, si, lam[:, ne:])
         free = np.ones(m, bool)
         free[si] = False
-        _, _, violated = _feasible(d, norms, x, free)
+        _, _, violated = _feasible(self.row_values(d, x), norms, x, free)
         ok &= (violated < 0) & np.all(np.isfinite(x), axis=1)
         _fill(out, ok, x, lam, si, ne, m)
         out.violated = violated
@@ -1146,14 +1232,14 @@ class ActiveSetProblem:
                 if known_ref is not None:
                     self._note_open(P[:, j], tried, _rows(out, np.array([j])), known_ref)
         with self._lock:
-            self._last = (P.copy(), groups)
+            self._last = (_frozen(P), groups)
         return out, refs
 
     def _cached_groups(self, P: np.ndarray) -> list[tuple]:
         """The certified groups of the last :meth:`solve_faces`, if it solved exactly ``P``."""
         with self._lock:
             last = self._last
-        if last is None or last[0].shape != P.shape or not np.array_equal(last[0], P):
+        if last is None or not _same(last[0], P):
             return []
         return last[1]
 
@@ -1245,7 +1331,7 @@ class ActiveSetProblem:
         parts_all = self.unpack_derivatives(dpacked, q, kernel.drows)
         Xs = X[rows]
         norms = d.row_norms
-        vals = _mv(d.C, Xs) + d.c
+        vals = self.row_values(d, Xs)
         xscale = np.maximum(1.0, np.max(np.abs(Xs), axis=1))
         rscale = np.maximum(1.0, norms * xscale[:, None])
         # the row sets the last solve certified for these very cases: no second evaluation
@@ -1418,11 +1504,21 @@ class ActiveSetProblem:
         zm = np.where(np.isfinite(res.z), res.z, 0.0)
         Dz = np.zeros((g, nz))
         Dz[:, fi] = x[:, fi]
-        # rho = dbeta - dK z, block by block of K's rows
-        cx = dc_s.vector() + dC_s.times(x)  # (g, m, q)
-        rho = -np.concatenate([de_s.vector() + dE_s.times(x), cx[:, si],
-                               dq_s.vector() + dH_s.times(x) - dE_s.rtimes(y)
-                               - dC_s.rtimes(zm), cx[:, wi]], axis=1)  # (g, nr, q)
+        # rho = dbeta - dK z, block by block of K's rows (g, nr, q)
+        rho = np.zeros((g, ns + nx + nw, q))
+        de_s.add_vector(rho[:, :ne])
+        dE_s.add_times(rho[:, :ne], x)
+        if dc_s.rows.size or dC_s.rows.size:
+            cx = np.zeros((g, m, q))
+            dc_s.add_vector(cx)
+            dC_s.add_times(cx, x)
+            rho[:, ne:ns], rho[:, ns + nx:] = cx[:, si], cx[:, wi]
+        rh = rho[:, ns:ns + nx]
+        dq_s.add_vector(rh)
+        dH_s.add_times(rh, x)
+        dE_s.add_rtimes(rh, y, -1.0)
+        dC_s.add_rtimes(rh, zm, -1.0)
+        np.negative(rho, out=rho)
         if not nw and not res.tied.any():
             # a certified optimum that is not tied: K is the square, regular KKT matrix of the
             # face (no null space, every rho in its range)
@@ -1533,6 +1629,24 @@ class ActiveSetProblem:
         return max(prim, dual, comp, abs(float(z @ vals)) / (1.0 + abs(fun)))
 
 
+def _frozen(P: np.ndarray) -> np.ndarray:
+    """``P`` itself if no one can change it (read-only down to the array that owns its data:
+    a chunk's parameters, :attr:`~invstat.problem.cases.CaseChunk.P`), else a copy: what a
+    cache keeps to recognise the same cases later (:func:`_same`)."""
+    a: object = P
+    while isinstance(a, np.ndarray) and not a.flags.writeable:
+        if a.base is None:
+            return P
+        a = a.base
+    return np.array(P, float)
+
+
+def _same(kept: np.ndarray, P: np.ndarray) -> bool:
+    """Whether ``P`` holds the cases of ``kept`` (a :func:`_frozen` array): the same read-only
+    array, or equal values."""
+    return kept is P or (kept.shape == P.shape and bool(np.array_equal(kept, P)))
+
+
 def _stationarity(atl: np.ndarray, grad: np.ndarray, whole: np.ndarray | None = None,
                   ) -> np.ndarray:
     """(g,) float: the relative stationarity residual ``max |A^T lam - grad| / (1 + max
@@ -1553,11 +1667,10 @@ def _strong(gscale: np.ndarray, norms: np.ndarray, si: np.ndarray, zS: np.ndarra
     return np.all(share > tol.DEGENERATE_RTOL * mscale[:, None], axis=1)
 
 
-def _feasible(d: LPData, norms: np.ndarray, x: np.ndarray, free: np.ndarray):
+def _feasible(vals: np.ndarray, norms: np.ndarray, x: np.ndarray, free: np.ndarray):
     """Row values ``(g, m)``, row scales (:func:`~invstat.problem.kkt.row_scales`) and the most
     violated ``free`` row beyond ``KKT_RTOL`` of its scale ((g,) int, -1 if none)."""
     g = x.shape[0]
-    vals = _mv(d.C, x) + d.c
     xscale = np.maximum(1.0, np.max(np.abs(x), axis=1))
     rscale = np.maximum(1.0, norms * xscale[:, None])
     viol = np.where(free[None, :], -vals / rscale, -np.inf)
