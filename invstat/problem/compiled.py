@@ -32,6 +32,7 @@ import invstat.statics.checks as checks
 from invstat import status as st
 from invstat.errors import InvstatError, InvstatWarning
 from invstat.problem.cases import CaseChunk, CaseResults
+from invstat.problem.jit import MappedFunction
 from invstat.result import Result
 
 __all__ = ["MEMO_SIZE", "CompiledCriterion", "CompiledProblem"]
@@ -142,16 +143,10 @@ class CompiledProblem:
             pos = {i: j for j, i in enumerate(chunk.index)}
             pe = ca.vertcat(*[x[pos[i]] if i in pos else ca.SX(float(chunk.base[i]))
                               for i in range(chunk.base.size)])
-            return ca.Function("screen", [x], [checks.screen_expression(eq, p=pe)])
+            return MappedFunction("screen", x, [checks.screen_expression(eq, p=pe)], False)
 
-        key = ("screen", chunk.index, np.asarray(chunk.base, float).tobytes())
-        fn = self.memo(key, build)
-        c = chunk.n_cases
-        Xt = np.asfortranarray(chunk.X.T)
-        if c > 1:  # the map of a chunk size kept too (building one costs more than a call)
-            g = np.asarray(self.memo((*key, c), lambda: fn.map(c))(Xt), float).ravel()
-        else:
-            g = np.asarray(fn(Xt[:, 0]), float).ravel()
+        fn = self.memo(("screen", chunk.index, np.asarray(chunk.base, float).tobytes()), build)
+        g = fn(chunk.X)[0].ravel()  # one mapped call per block of cases (no DM copies)
         suspect = ~(g == 0.0)
         if not suspect.any():
             return {}
