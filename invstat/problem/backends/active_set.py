@@ -789,20 +789,14 @@ class ActiveSetProblem:
         return K, beta
 
     def row_values(self, d: LPData, x: np.ndarray) -> np.ndarray:
-        """``C x + c`` ((g, m)) at ``x`` ((g, nx)): a bound row's from its one nonzero (the
-        same value: its other entries are zeros), the general rows' by products; every row of
-        a case whose ``x`` is not finite is NaN, as the product gives."""
-        bound = np.flatnonzero(self.bound_variable >= 0)
-        if not bound.size:
+        """``C x + c`` ((g, m)) at ``x`` ((g, nx)); where every row is a bound (the LP
+        family's usual case), from each row's one nonzero (the same value: its other entries
+        are zeros; every row of a case whose ``x`` is not finite is NaN, as the product
+        gives), else by products."""
+        v = self.bound_variable
+        if not np.all(v >= 0):
             return _mv(d.C, x) + d.c
-        v = self.bound_variable[bound]
-        if bound.size == self.m:
-            vals = d.C[:, bound, v] * x[:, v] + d.c
-        else:
-            general = np.flatnonzero(self.bound_variable < 0)
-            vals = np.empty_like(d.c)
-            vals[:, bound] = d.C[:, bound, v] * x[:, v] + d.c[:, bound]
-            vals[:, general] = _mv(d.C[:, general, :], x) + d.c[:, general]
+        vals = d.C[:, np.arange(self.m), v] * x[:, v] + d.c
         bad = ~np.isfinite(x).all(axis=1)
         if bad.any():
             vals[bad] = np.nan
