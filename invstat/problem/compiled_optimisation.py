@@ -110,11 +110,16 @@ def reported_forces(form: Formulation, X: np.ndarray) -> np.ndarray:
     is exactly zero, and under tension only a negative at the feasibility tolerance is a zero
     (the equilibrium of the reported forces is still checked)."""
     X = np.atleast_2d(np.asarray(X, float))
-    F = X[:, form.force_index].copy()
-    small = tol.FACE_RTOL * np.maximum(np.max(np.abs(F), axis=1, initial=0.0), 1.0)
-    F[np.abs(F) < small[:, None]] = 0.0
+    fi = np.asarray(form.force_index)
+    if fi.size and np.array_equal(fi, np.arange(fi[0], fi[0] + fi.size)):
+        F = X[:, fi[0]:fi[0] + fi.size].copy()  # a block of columns: one plain copy
+    else:
+        F = np.take(X, fi, axis=1)
+    mag = np.abs(F)
+    small = tol.FACE_RTOL * np.maximum(np.max(mag, axis=1, initial=0.0), 1.0)
+    np.copyto(F, 0.0, where=mag < small[:, None])
     if "tension" in form.groups:
-        F = np.maximum(F, 0.0)
+        np.maximum(F, 0.0, out=F)
     return F
 
 
@@ -698,12 +703,13 @@ class CompiledOptimisation(CompiledProblem):
         if suspect.size:
             found = checks.reject(self.eq, chunk.subset(suspect).P, np.ones(suspect.size, bool))
             rejected = {int(suspect[j]): v for j, v in found.items()}
-        ok = res["certified"].copy()
+        # (the kernel's outputs are this call's own arrays: filled in place, no copies)
+        ok = res["certified"]
         ok[list(rejected)] = True  # no fallback: rejected below
         F = reported_forces(form, res["forces"])
-        X = res["forces"].copy()
-        Y = res["multipliers"].copy()
-        residual = res["residual"].copy()
+        X = res["forces"]
+        Y = res["multipliers"]
+        residual = res["residual"]
         nit = np.full(c, self.dual_newton.steps, np.int32)
         codes = np.full(c, st.codes(["optimal"])[0], np.int8)
         message = [st.message("optimal", objective_class=form.objective_class,
