@@ -1388,15 +1388,15 @@ class ActiveSetProblem:
             return self._group_jacobian_qp(dg, res, Sg, Wg, ok, norms, parts)
         nx, ne, m = self.nx, self.ne, self.m
         fi = self.force_index
-        dq_s, dE_s, de_s, dC_s, dc_s = parts[:5]
+        dq_s, dE_s, _, dC_s, _ = parts[:5]
         si, wi = np.flatnonzero(Sg), np.flatnonzero(Wg)
         ns, r = ne + si.size, ne + si.size + wi.size
         A = np.concatenate([dg.E, dg.C[:, si, :], dg.C[:, wi, :]], axis=1)  # (g, r, nx)
         x = np.where(np.isfinite(res.x), res.x, 0.0)
         # db - dA x, row by row of A (contractions of dE, dC: no copies of them)
-        dcx = dc_s.vector() + dC_s.times(x)
-        rhs2 = -np.concatenate([de_s.vector() + dE_s.times(x), dcx[:, si],
-                                dcx[:, wi]], axis=1)
+        rhs2 = np.zeros((x.shape[0], r, dq_s.values.shape[2]))
+        _rows_derivative(rhs2, parts, x, si, wi, slice(ne, ns), slice(ns, r))
+        np.negative(rhs2, out=rhs2)
         if r == nx and not res.tied.any():  # a vertex: A dx = db - dA x
             if res.inverse is not None:
                 return np.matmul(res.inverse, rhs2), ok
@@ -1486,7 +1486,7 @@ class ActiveSetProblem:
         a parameter for which ``rho`` leaves the range of ``K`` splits the tie (NaN)."""
         nx, ne, m = self.nx, self.ne, self.m
         fi = self.force_index
-        dq_s, dE_s, de_s, dC_s, dc_s, dH_s = parts
+        dq_s, dE_s, _, dC_s, _, dH_s = parts
         assert dg.quadratic
         si, wi = np.flatnonzero(Sg), np.flatnonzero(Wg)
         ns, nw = ne + si.size, wi.size
@@ -1500,13 +1500,7 @@ class ActiveSetProblem:
         Dz[:, fi] = x[:, fi]
         # rho = dbeta - dK z, block by block of K's rows (g, nr, q)
         rho = np.zeros((g, ns + nx + nw, q))
-        de_s.add_vector(rho[:, :ne])
-        dE_s.add_times(rho[:, :ne], x)
-        if dc_s.rows.size or dC_s.rows.size:
-            cx = np.zeros((g, m, q))
-            dc_s.add_vector(cx)
-            dC_s.add_times(cx, x)
-            rho[:, ne:ns], rho[:, ns + nx:] = cx[:, si], cx[:, wi]
+        _rows_derivative(rho, parts, x, si, wi, slice(ne, ns), slice(ns + nx, None))
         rh = rho[:, ns:ns + nx]
         dq_s.add_vector(rh)
         dH_s.add_times(rh, x)
@@ -1621,6 +1615,23 @@ class ActiveSetProblem:
         rscale = np.maximum(1.0, norms * max(1.0, float(np.max(np.abs(x), initial=0.0))))
         comp = float(np.max(np.minimum(np.abs(vals) / rscale, share / mscale), initial=0.0))
         return max(prim, dual, comp, abs(float(z @ vals)) / (1.0 + abs(fun)))
+
+
+def _rows_derivative(out: np.ndarray, parts, x: np.ndarray, si: np.ndarray, wi: np.ndarray,
+                     s_at: slice, w_at: slice) -> None:
+    """Add the derivative of the rows at ``x`` ((g, nx)) into ``out`` ((g, ., q), zeros
+    there): ``de + dE x`` into ``out[:, :ne]`` and the rows ``si``, ``wi`` of ``dc + dC x``
+    into ``out[:, s_at]``, ``out[:, w_at]`` (``parts``: :meth:`ActiveSetProblem.
+    unpack_derivatives`; contractions of the sparse derivatives, nothing for empty ones)."""
+    _, dE, de, dC, dc = parts[:5]
+    ne = dE.shape[0]
+    de.add_vector(out[:, :ne])
+    dE.add_times(out[:, :ne], x)
+    if dc.rows.size or dC.rows.size:
+        cx = np.zeros((x.shape[0], dC.shape[0], out.shape[2]))
+        dc.add_vector(cx)
+        dC.add_times(cx, x)
+        out[:, s_at], out[:, w_at] = cx[:, si], cx[:, wi]
 
 
 def _frozen(P: np.ndarray) -> np.ndarray:
