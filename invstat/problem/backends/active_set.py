@@ -814,15 +814,19 @@ class ActiveSetProblem:
 
     def qp_partition(self, si: np.ndarray):
         """The rows ``si`` of ``S`` split for the null-space solve of a QP: ``(sb, pinned,
-        sg, free)``: the bound rows and the variables they pin, the general rows, the other
-        variables; None where two bound rows pin one variable."""
+        sg, free, ib, ig)``: the bound rows and the variables they pin, the general rows, the
+        other variables, and the positions in ``[E; C_S]`` (rows in the order of ``si``) of
+        the bound rows and of ``[E; C_sg]``; None where two bound rows pin one variable."""
         bv = self.bound_variable[si]
-        sb, sg = si[bv >= 0], si[bv < 0]
-        pinned = bv[bv >= 0]
+        bound = bv >= 0
+        sb, sg = si[bound], si[~bound]
+        pinned = bv[bound]
         if np.unique(pinned).size < pinned.size:
             return None
         free = np.setdiff1d(np.arange(self.nx), pinned)
-        return sb, pinned, sg, free
+        ib = self.ne + np.flatnonzero(bound)
+        ig = np.concatenate([np.arange(self.ne), self.ne + np.flatnonzero(~bound)])
+        return sb, pinned, sg, free, ib, ig
 
     def _pinned_solve(self, d: LPData, si: np.ndarray, out: FaceSolutions) -> FaceSolutions:
         """:meth:`evaluate` of a quadratic objective without ``W`` rows by the null-space
@@ -840,7 +844,7 @@ class ActiveSetProblem:
         part = self.qp_partition(si)
         if part is None:
             return self._evaluate_general(d, out.S[0], out.W[0])
-        sb, pinned, sg, free = part
+        sb, pinned, sg, free, ib, ig = part
         g = d.n_cases
         cb = d.C[:, sb, pinned]  # (g, nb): the bound rows' coefficients
         cbs = np.where(cb != 0.0, cb, 1.0)
@@ -872,10 +876,8 @@ class ActiveSetProblem:
         z_b = (grad[:, pinned] - _mtv(A[:, :, pinned], lam_g)) / cbs
         # [y; z_S] in the order of si
         lam = np.empty((g, ne + si.size))
-        lam[:, :ne] = lam_g[:, :ne]
-        pos = {int(r): k for k, r in enumerate(si)}
-        lam[:, [ne + pos[int(r)] for r in sg]] = lam_g[:, ne:]
-        lam[:, [ne + pos[int(r)] for r in sb]] = z_b
+        lam[:, ig] = lam_g
+        lam[:, ib] = z_b
         # stationarity: the pinned variables' rows hold by the construction of z_b, the free
         # ones' are the residual of the least-squares multipliers
         self._certify(d, _stationarity(_mtv(Af, lam_g), grad[:, free], grad), x, lam,
@@ -991,7 +993,9 @@ class ActiveSetProblem:
             ok &= ~bad
         # primal feasibility of the other rows
         free = ~(S | W)
-        vals, rscale, violated = _feasible(self.row_values(d, x), norms, x, free)
+        vals = self.row_values(d, x)
+        rscale = _row_scales(norms, x)[1]
+        violated = _feasible(vals, rscale, free)
         ok &= (violated < 0) & np.all(np.isfinite(x), axis=1)
         # non-unique: the generators of the tangent cone of O at x, followed until a row binds
         nonunique = np.zeros(g, bool)
@@ -1061,7 +1065,7 @@ class ActiveSetProblem:
         ok &= _strong(gscale, norms, si, lam[:, ne:])
         free = np.ones(m, bool)
         free[si] = False
-        _, _, violated = _feasible(self.row_values(d, x), norms, x, free)
+        violated = _feasible(self.row_values(d, x), _row_scales(norms, x)[1], free)
         ok &= (violated < 0) & np.all(np.isfinite(x), axis=1)
         _fill(out, ok, x, lam, si, ne, m)
         out.violated = violated
@@ -1326,8 +1330,7 @@ class ActiveSetProblem:
         Xs = X[rows]
         norms = d.row_norms
         vals = self.row_values(d, Xs)
-        xscale = np.maximum(1.0, np.max(np.abs(Xs), axis=1))
-        rscale = np.maximum(1.0, norms * xscale[:, None])
+        xscale, rscale = _row_scales(norms, Xs)
         # the row sets the last solve certified for these very cases: no second evaluation
         covered = np.zeros(c, bool)
         for case_rows, Sg, Wg, res in self._cached_groups(P):
@@ -1449,14 +1452,11 @@ class ActiveSetProblem:
         ``si``) and, for a quadratic objective, the stationarity of the free variables on the
         face's null space, ``N^T (H dx - rho_h)_f = 0`` (``rho_h`` (g, nx, q)); the bound rows
         pin ``dx_P`` first."""
-        ne, nx = self.ne, self.nx
+        nx = self.nx
         part = self.qp_partition(si)
         assert part is not None
         Q1, R1, N1, Hri = factors
-        sb, pinned, sg, free = part
-        pos = {int(r): k for k, r in enumerate(si)}
-        ib = np.array([ne + pos[int(r)] for r in sb], np.intp)
-        ig = np.concatenate([np.arange(ne), [ne + pos[int(r)] for r in sg]]).astype(np.intp)
+        sb, pinned, sg, free, ib, ig = part
         cb = dg.C[:, sb, pinned]
         dx = np.zeros((dg.n_cases, nx, rho_a.shape[2]))
         dx[:, pinned, :] = rho_a[:, ib, :] / np.where(cb != 0.0, cb, 1.0)[:, :, None]
@@ -1672,16 +1672,20 @@ def _strong(gscale: np.ndarray, norms: np.ndarray, si: np.ndarray, zS: np.ndarra
     return np.all(share > tol.DEGENERATE_RTOL * mscale[:, None], axis=1)
 
 
-def _feasible(vals: np.ndarray, norms: np.ndarray, x: np.ndarray, free: np.ndarray):
-    """Row values ``(g, m)``, row scales (:func:`~invstat.problem.kkt.row_scales`) and the most
-    violated ``free`` row beyond ``KKT_RTOL`` of its scale ((g,) int, -1 if none)."""
-    g = x.shape[0]
+def _row_scales(norms: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(xscale (g,), rscale (g, m))``: ``max(1, |x|_inf)`` and every row's scale
+    ``max(1, |C_i|_1 xscale)`` (:func:`~invstat.problem.kkt.row_scales`) at ``x`` ((g, nx))."""
     xscale = np.maximum(1.0, np.max(np.abs(x), axis=1))
-    rscale = np.maximum(1.0, norms * xscale[:, None])
+    return xscale, np.maximum(1.0, norms * xscale[:, None])
+
+
+def _feasible(vals: np.ndarray, rscale: np.ndarray, free: np.ndarray) -> np.ndarray:
+    """(g,) int: the most violated ``free`` row beyond ``KKT_RTOL`` of its scale (-1 if
+    none), from the row values ``vals`` and scales ``rscale`` ((g, m), :func:`_row_scales`)."""
     viol = np.where(free[None, :], -vals / rscale, -np.inf)
     worst = np.argmax(viol, axis=1)
-    bad = viol[np.arange(g), worst] > tol.KKT_RTOL
-    return vals, rscale, np.where(bad, worst, -1)
+    bad = viol[np.arange(vals.shape[0]), worst] > tol.KKT_RTOL
+    return np.where(bad, worst, -1)
 
 
 def _fill(out: FaceSolutions, ok, x, lam, si, ne: int, m: int) -> None:
